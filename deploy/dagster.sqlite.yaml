@@ -1,0 +1,3 @@
+# Persistent local instance: run, event-log and schedule storage in sqlite under DAGSTER_HOME.
+telemetry:
+  enabled: false
