@@ -6,10 +6,16 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
-RUNS ?= $(CURDIR)/runs
+RUNS ?= $(or $(YOTO_RUNS),$(CURDIR)/runs)
 export YOTO_RUNS := $(RUNS)
+# Persistent Dagster instance shared by `make demo` and `make ui` (sqlite storage, deploy/dagster.sqlite.yaml).
+DAGSTER_HOME_DIR ?= $(or $(DAGSTER_HOME),$(CURDIR)/dagster_home)
+TASK_SPECS ?= $(or $(YOTO_TASK_SPECS),$(CURDIR)/task_specs)
+TASK ?= pull_drawer
+UI_HOST ?= 127.0.0.1
+UI_PORT ?= 3000
 
-.PHONY: setup system-deps demo test ui bench clean
+.PHONY: setup system-deps dagster-home demo test ui bench clean
 
 setup: $(STAMP)
 
@@ -26,16 +32,21 @@ $(STAMP): pyproject.toml scripts/install_system_deps.sh
 	$(BIN)/pip install -q -e '.[test]'
 	@touch $(STAMP)
 
-demo: setup
-	$(BIN)/yoto demo --task pull_drawer --profile quick --runs $(RUNS)
+dagster-home:
+	@mkdir -p $(DAGSTER_HOME_DIR)
+	@test -f $(DAGSTER_HOME_DIR)/dagster.yaml || cp deploy/dagster.sqlite.yaml $(DAGSTER_HOME_DIR)/dagster.yaml
+
+# Materializes every asset of the $(TASK) group; prints where the results are (runs/$(TASK)/...).
+demo: setup dagster-home
+	DAGSTER_HOME=$(DAGSTER_HOME_DIR) YOTO_TASK_SPECS=$(TASK_SPECS) \
+	  $(BIN)/python scripts/demo.py --task $(TASK) --runs $(RUNS)
 
 test: setup
 	$(BIN)/python -m pytest -q
 
-ui: setup
-	@mkdir -p $(CURDIR)/dagster_home
-	@test -f $(CURDIR)/dagster_home/dagster.yaml || cp deploy/dagster.sqlite.yaml $(CURDIR)/dagster_home/dagster.yaml
-	DAGSTER_HOME=$(CURDIR)/dagster_home $(BIN)/dagster dev -w workspace.yaml -h 127.0.0.1 -p 3000
+ui: setup dagster-home
+	DAGSTER_HOME=$(DAGSTER_HOME_DIR) YOTO_TASK_SPECS=$(TASK_SPECS) \
+	  $(BIN)/dagster dev -w workspace.yaml -h $(UI_HOST) -p $(UI_PORT)
 
 bench: setup
 	$(BIN)/python benchmarks/sim_speed.py

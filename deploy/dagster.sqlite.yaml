@@ -1,3 +1,9 @@
-# Persistent local instance: run, event-log and schedule storage in sqlite under DAGSTER_HOME.
+# Persistent local instance for `make demo` and `make ui`: run, event-log and schedule storage in
+# sqlite under DAGSTER_HOME (the default storage when none is configured).
 telemetry:
   enabled: false
+# Simulation, rendering and training are CPU-bound: one run at a time on a small machine; raise this
+# on a bigger one. Runs launched from the UI wait in the queue.
+concurrency:
+  runs:
+    max_concurrent_runs: 1

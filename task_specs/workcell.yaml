@@ -24,6 +24,9 @@ robot:
       max_jerk_deg_s3: 1500
       effort_nm: 150
       link: {mass_kg: 5.05, com: [0, 0.0035, -0.0084], diag_inertia: [0.0148, 0.0143, 0.0095]}
+      geoms:  # yaw housing down to the base column, and the housing of the shoulder-pitch motor
+        - {type: cylinder, fromto: [0, 0, -0.075, 0, 0, 0.03], size: [0.066]}
+        - {type: capsule, fromto: [0, 0, 0, 0, 0.075, 0], size: [0.06]}
     - name: upper_arm
       origin_xyz: [0, 0.1215, 0]
       origin_rpy: [-1.5707963267948966, -1.5707963267948966, 0]
@@ -33,6 +36,9 @@ robot:
       max_jerk_deg_s3: 1500
       effort_nm: 150
       link: {mass_kg: 11.0, com: [0.204, 0, 0.0165], diag_inertia: [0.0287, 0.4129, 0.4058]}
+      geoms:  # pitch housing (along the joint axis) and the upper-arm tube to the elbow
+        - {type: cylinder, fromto: [0, 0, -0.065, 0, 0, 0.065], size: [0.066]}
+        - {type: capsule, fromto: [0, 0, 0, 0.408, 0, 0], size: [0.052]}
     - name: forearm
       origin_xyz: [0.408, 0, 0]
       origin_rpy: [-3.141592653589793, 0, 0]
@@ -42,6 +48,9 @@ robot:
       max_jerk_deg_s3: 1500
       effort_nm: 150
       link: {mass_kg: 3.1, com: [0.1886, 0, 0.0985], diag_inertia: [0.0049, 0.0847, 0.0836]}
+      geoms:  # elbow housing and the forearm tube to wrist 1
+        - {type: cylinder, fromto: [0, 0, -0.06, 0, 0, 0.06], size: [0.058]}
+        - {type: capsule, fromto: [0.05, 0, 0, 0.376, 0, 0], size: [0.042]}
     - name: wrist1
       origin_xyz: [0.376, 0, 0]
       origin_rpy: [3.141592653589793, 0, 1.5707963267948966]
@@ -51,6 +60,9 @@ robot:
       max_jerk_deg_s3: 1800
       effort_nm: 30
       link: {mass_kg: 1.6, com: [0, 0.0107, 0.0022], diag_inertia: [0.0022, 0.0014, 0.0021]}
+      geoms:
+        - {type: cylinder, fromto: [0, 0, -0.05, 0, 0, 0.05], size: [0.045]}
+        - {type: capsule, fromto: [0, 0, 0, 0, 0.1025, 0], size: [0.042]}
     - name: wrist2
       origin_xyz: [0, 0.1025, 0]
       origin_rpy: [-1.5707963267948966, 0, 0]
@@ -60,6 +72,9 @@ robot:
       max_jerk_deg_s3: 1800
       effort_nm: 30
       link: {mass_kg: 1.6, com: [0, -0.0107, 0.0022], diag_inertia: [0.0022, 0.0014, 0.0021]}
+      geoms:
+        - {type: cylinder, fromto: [0, 0, -0.05, 0, 0, 0.05], size: [0.045]}
+        - {type: capsule, fromto: [0, 0, 0, 0, -0.094, 0], size: [0.042]}
     - name: wrist3
       origin_xyz: [0, -0.094, 0]
       origin_rpy: [1.5707963267948966, 0, 0]
@@ -69,6 +84,8 @@ robot:
       max_jerk_deg_s3: 1800
       effort_nm: 30
       link: {mass_kg: 0.38, com: [0, 0.0002, -0.0192], diag_inertia: [0.0002, 0.0002, 0.0003]}
+      geoms:  # wrist-3 housing behind the flange (the link frame is the flange)
+        - {type: cylinder, fromto: [0, 0, -0.045, 0, 0, 0], size: [0.045]}
   gripper:
     max_opening_m: 0.08
     body_length_m: 0.10
@@ -81,15 +98,20 @@ robot:
     squeeze_force_n: 30
     close_time_s: 0.6
 
+# Home: each arm folded low beside its own table edge, gripper pointing straight down, every link
+# farther than 0.45 m from the centre line y = 0, so that no link stands between the camera and
+# the table centre. L's TCP rests at (-0.20, 0.55, 0.14), R's (the same joint angles, the arm
+# turned 180 deg) at (0.20, -0.55, 0.14); the highest link point is 0.45 m above the table, every
+# link is at least 1.5 cm from the table and from its own arm (tests/test_robot_fk.py checks it).
 arms:
   L:
     base_xyz: [0.0, 0.55, 0.0]
     base_yaw_deg: -90
-    home_deg: [0, 0, 90, 0, 90, 0]
+    home_deg: [-52.6, 51.6, 141.8, 0.2, 90.0, 37.4]
   R:
     base_xyz: [0.0, -0.55, 0.0]
     base_yaw_deg: 90
-    home_deg: [0, 0, 90, 0, 90, 0]
+    home_deg: [-52.6, 51.6, 141.8, 0.2, 90.0, 37.4]
 
 table:
   size_m: [0.9, 1.3]

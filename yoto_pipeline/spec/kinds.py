@@ -31,8 +31,10 @@ KINDS: dict[str, KindInfo] = {
     "drawer": KindInfo(
         CUBOID, ("body", "handle", "inner"), ("slide",),
         {"travel_m": 0.16, "wall_m": 0.008, "handle_length_m": 0.08, "slide_damping": 2.0,
-         "slide_friction_n": 1.0},
-        "cabinet with one drawer on a prismatic slide; 'inner' is the drawer tray floor centre"),
+         "slide_friction_n": 6.0, "foot_friction": 0.25},
+        "cabinet (free body, standing on a foot of foot_friction) with one drawer on a prismatic slide "
+        "along +x; its slide friction exceeds the cabinet's hold on the table, so the cabinet must be "
+        "stabilised; 'inner' is the drawer tray floor centre"),
     "capped_bottle": KindInfo(
         CYLINDER, ("body", "cap"), ("cap_turn", "cap_rise"),
         {"cap_height_cm": 2.0, "cap_diameter_cm": 3.4, "thread_pitch_m": 0.003, "free_after_turns": 1.5,
@@ -40,7 +42,7 @@ KINDS: dict[str, KindInfo] = {
         "bottle whose cap unscrews: turn coupled with rise, free after free_after_turns"),
     "water_bottle": KindInfo(
         CYLINDER, ("body", "mouth"), (),
-        {"particles": 40, "particle_radius_m": 0.005, "mouth_diameter_cm": 2.6},
+        {"particles": 40, "particle_radius_m": 0.005, "mouth_diameter_cm": 3.2},
         "capless bottle filled with water particles"),
     "mug": KindInfo(
         CYLINDER, ("body", "handle", "mouth"), (),
@@ -53,7 +55,8 @@ KINDS: dict[str, KindInfo] = {
     "flap_box": KindInfo(
         CUBOID, ("body", "flap_long_a", "flap_long_b", "flap_short_a", "flap_short_b"),
         ("flap_long_a", "flap_long_b", "flap_short_a", "flap_short_b"),
-        {"long_flap_cm": 12.0, "short_flap_cm": 8.0, "spring_nm_per_rad": 0.02, "hinge_damping": 0.01},
+        {"long_flap_cm": 12.0, "short_flap_cm": 8.0, "spring_nm_per_rad": 0.02, "hinge_damping": 0.01,
+         "overcentre_deg": 140.0},
         "delivery box with four hinged, spring-loaded flaps"),
     "pen": KindInfo(("length", "diameter"), ("body",), description="rigid pen lying on the table"),
     "cup": KindInfo(CYLINDER, ("body", "mouth"), (), {"wall_m": 0.003}, description="open pen cup"),

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator,
+                      model_validator)
 
 from .kinds import KINDS
 
@@ -40,11 +41,12 @@ class Instance(Strict):
     color: tuple[float, float, float] = Field(default=(0.6, 0.6, 0.6), description="RGB in [0, 1]")
     params: dict[str, float] = Field(default_factory=dict, description="kind-specific parameters")
 
-    @model_validator(mode="after")
-    def _color_in_unit_range(self) -> "Instance":
-        if any(c < 0 or c > 1 for c in self.color):
-            raise ValueError(f"color components must lie in [0, 1], got {list(self.color)}")
-        return self
+    @field_validator("color")
+    @classmethod
+    def _color_in_unit_range(cls, color: tuple[float, float, float]) -> tuple[float, float, float]:
+        if any(c < 0 or c > 1 for c in color):
+            raise ValueError(f"color components must lie in [0, 1], got {list(color)}")
+        return color
 
 
 class SceneObject(Strict):
@@ -63,11 +65,10 @@ class Area(Strict):
     x: Range
     y: Range
 
-    @model_validator(mode="after")
-    def _ordered(self) -> "Area":
-        _ordered(self.x, "x")
-        _ordered(self.y, "y")
-        return self
+    @field_validator("x", "y")
+    @classmethod
+    def _ordered(cls, r: Range, info) -> Range:
+        return _ordered(r, info.field_name)
 
     def contains(self, xy: tuple[float, float], tol: float = 1e-9) -> bool:
         return (self.x[0] - tol <= xy[0] <= self.x[1] + tol) and (self.y[0] - tol <= xy[1] <= self.y[1] + tol)
@@ -95,10 +96,10 @@ class Augmentation(Strict):
     translation_m: Area = Field(description="offset ranges applied to each moved object (m)")
     yaw_deg: Range = (0.0, 0.0)
 
-    @model_validator(mode="after")
-    def _yaw(self) -> "Augmentation":
-        _ordered(self.yaw_deg, "yaw_deg")
-        return self
+    @field_validator("yaw_deg")
+    @classmethod
+    def _yaw(cls, r: Range) -> Range:
+        return _ordered(r, "yaw_deg")
 
 
 # --------------------------------------------------------------------------- success predicates
@@ -292,12 +293,13 @@ class Training(Strict):
     methods: list[Identifier] = Field(default_factory=lambda: ["bidp", "dp3", "equibot"], min_length=1)
     profiles: dict[Identifier, TrainingProfile]
 
-    @model_validator(mode="after")
-    def _required_profiles(self) -> "Training":
-        missing = {"quick", "paper"} - set(self.profiles)
+    @field_validator("profiles")
+    @classmethod
+    def _required_profiles(cls, profiles: dict[str, TrainingProfile]) -> dict[str, TrainingProfile]:
+        missing = {"quick", "paper"} - set(profiles)
         if missing:
             raise ValueError(f"profiles must define {sorted(missing)} (quick and paper are required)")
-        return self
+        return profiles
 
 
 class Schedule(Strict):
@@ -331,3 +333,27 @@ class TaskSpec(Strict):
     def motion_mask(self) -> list[tuple[int, int]]:
         """(C^L_k, C^R_k) per keyframe: 1 where that arm moves, as the paper's Eq. 2 schedule."""
         return [(int(k.L is not None), int(k.R is not None)) for k in self.teaching.keyframes]
+
+    @property
+    def motion_mask_string(self) -> str:
+        """The arms moving at each keyframe, space separated (pull drawer: 'R R L R L L L L L R')."""
+        return " ".join(k.arms for k in self.teaching.keyframes)
+
+    @property
+    def rollout_partition_count(self) -> int:
+        """Auto-rollouts: every grid position of every object combined with every instance of every
+        object (paper Table II: 243, 162, 54, 45, 36)."""
+        count = 1
+        for obj in self.objects:
+            place = self.placement.objects.get(obj.name)
+            count *= len(obj.instances) * (len(place.grid) if place is not None else 0)
+        return count
+
+    @property
+    def evaluation_trial_count(self) -> int:
+        """Closed-loop trials: trials_per_combination for every combination of instances
+        (paper Sec. V metrics: 54, 36, 30, 25, 20)."""
+        count = self.evaluation.trials_per_combination
+        for obj in self.objects:
+            count *= len(obj.instances)
+        return count

@@ -3,13 +3,16 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
 from .kinds import KINDS
 from .models import (AllPredicate, HandKeypose, NotPredicate, Predicate, TaskSpec)
 from .yaml_lines import PathKey
+
+if TYPE_CHECKING:
+    from .workcell import WorkcellSpec
 
 Problem = tuple[PathKey, str]
 
@@ -39,9 +42,13 @@ def frame_problem(spec: TaskSpec, ref: str) -> str | None:
     if name not in names:
         return f"unknown reference {ref!r}; expected 'world' or one of the objects {names}"
     kind = spec.object(name).kind
-    if frame and frame not in KINDS[kind].frames:
+    if "/" in ref and frame not in KINDS[kind].frames:
         return f"object {name!r} of kind {kind!r} has no frame {frame!r}; expected one of {list(KINDS[kind].frames)}"
     return None
+
+
+# predicates about a whole object (its joints, its particles); the others also take "<object>/<frame>"
+_WHOLE_OBJECT_PREDICATES = ("joint", "particles_in")
 
 
 def _predicate_problems(spec: TaskSpec, pred: Predicate, path: PathKey) -> Iterator[Problem]:
@@ -53,10 +60,15 @@ def _predicate_problems(spec: TaskSpec, pred: Predicate, path: PathKey) -> Itera
     if isinstance(pred, NotPredicate):
         yield from _predicate_problems(spec, pred.of, path + ("of",))
         return
-    if pred.object not in names:
-        yield path + ("object",), f"unknown object {pred.object!r}; expected one of {names}"
+    if pred.type in _WHOLE_OBJECT_PREDICATES or "/" not in pred.object:
+        if pred.object not in names:
+            framed = "" if pred.type in _WHOLE_OBJECT_PREDICATES else " or one of its frames ('<object>/<frame>')"
+            yield path + ("object",), f"unknown object {pred.object!r}; expected one of {names}{framed}"
+            return
+    elif p := frame_problem(spec, pred.object):
+        yield path + ("object",), p
         return
-    kind = spec.object(pred.object).kind
+    kind = spec.object(pred.object.partition("/")[0]).kind
     if pred.type == "joint" and pred.joint not in KINDS[kind].joints:
         yield path + ("joint",), (f"object {pred.object!r} of kind {kind!r} has no joint {pred.joint!r}; "
                                   f"expected one of {list(KINDS[kind].joints)}")
@@ -77,7 +89,9 @@ def _keypose_problems(spec: TaskSpec, pose: HandKeypose, path: PathKey) -> Itera
     approach, jaw = np.asarray(pose.approach, float), np.asarray(pose.jaw, float)
     if np.linalg.norm(approach) < 1e-9:
         yield path + ("approach",), "approach must be a non-zero vector"
-    elif np.linalg.norm(np.cross(approach / np.linalg.norm(approach), jaw)) < 1e-6:
+    elif np.linalg.norm(jaw) < 1e-9:
+        yield path + ("jaw",), "jaw must be a non-zero vector"
+    elif np.linalg.norm(np.cross(approach / np.linalg.norm(approach), jaw / np.linalg.norm(jaw))) < 1e-6:
         yield path + ("jaw",), "jaw must not be parallel to approach (it sets the fingers' opening axis)"
 
 
@@ -113,6 +127,12 @@ def semantic_problems(spec: TaskSpec, spec_dir: Path | None = None) -> list[Prob
         if obj.teaching_instance is not None and obj.teaching_instance not in categories:
             out.append((base + ("teaching_instance",),
                         f"teaching instance {obj.teaching_instance!r} does not exist; expected one of {categories}"))
+        teacher = obj.teaching_instance or categories[0]
+        if teacher in obj.held_out:
+            where = base + (("teaching_instance",) if obj.teaching_instance is not None
+                            else ("held_out", obj.held_out.index(teacher)))
+            out.append((where, f"instance {teacher!r} is both the teaching instance and held out; the one "
+                               f"teaching must use a training instance"))
 
     for name, place in spec.placement.objects.items():
         ppath = ("placement", "objects", name)
@@ -123,10 +143,19 @@ def semantic_problems(spec: TaskSpec, spec_dir: Path | None = None) -> list[Prob
             out.append((ppath + ("teach", "xy"),
                         f"teaching position {list(place.teach.xy)} lies outside the valid area "
                         f"x={list(place.valid_area.x)}, y={list(place.valid_area.y)}"))
+        shift = spec.augmentation.translation_m
         for j, pose in enumerate(place.grid):
             if not place.valid_area.contains(pose.xy):
                 out.append((ppath + ("grid", j, "xy"),
                             f"grid position {list(pose.xy)} lies outside the valid area "
+                            f"x={list(place.valid_area.x)}, y={list(place.valid_area.y)}"))
+            elif not all(place.valid_area.contains((pose.xy[0] + dx, pose.xy[1] + dy))
+                         for dx in shift.x for dy in shift.y):
+                reach_x = [round(pose.xy[0] + d, 6) for d in shift.x]
+                reach_y = [round(pose.xy[1] + d, 6) for d in shift.y]
+                out.append((ppath + ("grid", j, "xy"),
+                            f"grid position {list(pose.xy)} shifted by the augmentation translation reaches "
+                            f"x={reach_x}, y={reach_y}, outside the valid area "
                             f"x={list(place.valid_area.x)}, y={list(place.valid_area.y)}"))
     for name in names:
         if name not in spec.placement.objects:
@@ -181,4 +210,17 @@ def semantic_problems(spec: TaskSpec, spec_dir: Path | None = None) -> list[Prob
             rel = getattr(spec.demonstration, field)
             if not (spec_dir / rel).is_file():
                 out.append((("demonstration", field), f"file not found: {spec_dir / rel}"))
+    return out
+
+
+def workcell_problems(spec: TaskSpec, workcell: "WorkcellSpec") -> list[Problem]:
+    """Rules that relate a task to its workcell: every valid area lies on the table top."""
+    out: list[Problem] = []
+    half_x, half_y = workcell.table.size_m[0] / 2, workcell.table.size_m[1] / 2
+    for name, place in spec.placement.objects.items():
+        area = place.valid_area
+        if area.x[0] < -half_x or area.x[1] > half_x or area.y[0] < -half_y or area.y[1] > half_y:
+            out.append((("placement", "objects", name, "valid_area"),
+                        f"valid area x={list(area.x)}, y={list(area.y)} leaves the table top "
+                        f"x=[{-half_x}, {half_x}], y=[{-half_y}, {half_y}] of workcell {workcell.name!r}"))
     return out

@@ -92,9 +92,12 @@ def arm_mjcf(robot: RobotSpec, arm: str, mount: ArmMount) -> ArmXml:
         child = robot.joints[i + 1].origin_xyz if i + 1 < len(robot.joints) else robot.flange_xyz
         lo, hi = np.radians(j.limit_deg)
         body = f"{p}{j.name}_link"
-        lines.append(f'<body name="{body}" pos="{_vec(j.origin_xyz)}" quat="{mj_quat(rpy_matrix(j.origin_rpy))}">')
+        # gravcomp: the arm's controller compensates the links' weight, as an industrial arm's does;
+        # actuatorgravcomp routes that torque through the joint's motor.
+        lines.append(f'<body name="{body}" pos="{_vec(j.origin_xyz)}" quat="{mj_quat(rpy_matrix(j.origin_rpy))}" '
+                     f'gravcomp="1">')
         lines.append(f'<joint name="{p}{j.name}" type="hinge" axis="0 0 1" range="{lo:.12g} {hi:.12g}" '
-                     f'armature="{j.armature}" damping="{j.damping}" limited="true"/>')
+                     f'armature="{j.armature}" damping="{j.damping}" limited="true" actuatorgravcomp="true"/>')
         lines.append(f'<inertial pos="{_vec(j.link.com)}" mass="{j.link.mass_kg}" diaginertia="{_vec(j.link.diag_inertia)}"/>')
         geoms = j.geoms or [_skeleton_geom(i, child, LINK_RADII[i])]
         for k, g in enumerate(geoms):
@@ -143,7 +146,7 @@ def _gripper_xml(robot: RobotSpec, p: str, bodies: list[str]) -> str:
     pos = np.array(robot.flange_xyz) + rpy_matrix(robot.flange_rpy) @ np.array(g.mount_xyz)
     L, fl, fw, ft = g.body_length_m, g.finger_length_m, g.finger_width_m, g.finger_thickness_m
     tcp_z = L + fl - g.tcp_depth_m
-    out = [f'<body name="{p}gripper" pos="{_vec(pos)}" quat="{mj_quat(R_mount)}">',
+    out = [f'<body name="{p}gripper" pos="{_vec(pos)}" quat="{mj_quat(R_mount)}" gravcomp="1">',
            f'<inertial pos="0 0 {L / 2}" mass="{g.mass_kg}" diaginertia="0.001 0.001 0.0006"/>',
            f'<geom name="{p}gripper_body" type="box" pos="0 0 {L / 2}" size="0.03 {half + ft + 0.005} {L / 2}" '
            f'rgba="0.2 0.2 0.22 1" class="arm"/>',
@@ -151,7 +154,7 @@ def _gripper_xml(robot: RobotSpec, p: str, bodies: list[str]) -> str:
     for side, sign in (("left", 1), ("right", -1)):
         # finger joint q in [0, half]: 0 closed (pads touching at y=0), half fully open
         out += [
-            f'<body name="{p}finger_{side}_body" pos="0 0 {L}">',
+            f'<body name="{p}finger_{side}_body" pos="0 0 {L}" gravcomp="1">',
             f'<joint name="{p}finger_{side}" type="slide" axis="0 {sign} 0" range="0 {half}" '
             f'armature="0.01" damping="5"/>',
             f'<inertial pos="0 {sign * ft / 2} {fl / 2}" mass="{g.finger_mass_kg}" diaginertia="2e-5 2e-5 1e-5"/>',

@@ -51,6 +51,32 @@ class ObjectContext:
         return f'<site name="{self.name}/{frame}" pos="{p}" quat="{quat}" size="0.004" rgba="0 1 0 0"/>'
 
 
+@dataclass(frozen=True)
+class ContainerSpec:
+    """The interior of an open container, in the frame of one of the object's bodies.
+
+    The container frame has its origin at `floor` (the interior's bottom centre, body frame,
+    metres) and the orientation `quat` (w x y z, relative to the body; identity: axes of the body).
+    shape "cylinder": a cylinder of `radius` about the container z; shape "box": half extents
+    `half_xy` along the container x and y. Both run from the floor up by `height` along the
+    container z. world.state.points_in_container uses it (particles_in predicates).
+    """
+    body: str
+    shape: str
+    floor: tuple[float, float, float]
+    height: float
+    radius: float = 0.0
+    half_xy: tuple[float, float] = (0.0, 0.0)
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("cylinder", "box"):
+            raise ValueError(f"container of body {self.body!r}: shape must be 'cylinder' or 'box', got {self.shape!r}")
+        if self.height <= 0 or (self.shape == "cylinder" and self.radius <= 0) or (
+                self.shape == "box" and min(self.half_xy) <= 0):
+            raise ValueError(f"container of body {self.body!r}: height and radius/half_xy must be positive")
+
+
 @dataclass
 class ObjectXml:
     body: str
@@ -63,3 +89,5 @@ class ObjectXml:
     particle_bodies: list[str] = field(default_factory=list)
     # joints whose equality constraints switch off at runtime (e.g. a cap freed after its turns)
     runtime_rules: list[dict] = field(default_factory=list)
+    # the open interior, for objects that hold things (mug, cup, drawer tray, ...); None otherwise
+    container: ContainerSpec | None = None

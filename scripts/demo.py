@@ -1,0 +1,100 @@
+"""`make demo`: materialize every asset of one task's group on the persistent Dagster instance, then
+print where the results are.
+
+    python scripts/demo.py [--task pull_drawer] [--specs DIR] [--runs DIR] [--dagster-home DIR]
+
+Defaults: task_specs/ (or $YOTO_TASK_SPECS), runs/ (or $YOTO_RUNS), dagster_home/ (or $DAGSTER_HOME),
+created with deploy/dagster.sqlite.yaml when missing. Runs appear in `make ui` afterwards.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _prepare_home(home: Path) -> None:
+    home.mkdir(parents=True, exist_ok=True)
+    config = home / "dagster.yaml"
+    if not config.exists():
+        shutil.copy(REPO / "deploy" / "dagster.sqlite.yaml", config)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="pull_drawer", help="task name (its group in Dagster)")
+    ap.add_argument("--specs", default=os.environ.get("YOTO_TASK_SPECS") or str(REPO / "task_specs"),
+                    help="task spec folder (default: $YOTO_TASK_SPECS or task_specs/)")
+    ap.add_argument("--runs", default=os.environ.get("YOTO_RUNS") or str(REPO / "runs"),
+                    help="run output folder (default: $YOTO_RUNS or runs/)")
+    ap.add_argument("--dagster-home", default=os.environ.get("DAGSTER_HOME") or str(REPO / "dagster_home"),
+                    help="persistent Dagster instance folder (default: $DAGSTER_HOME or dagster_home/)")
+    args = ap.parse_args(argv)
+
+    specs, runs, home = (Path(p).expanduser().resolve() for p in (args.specs, args.runs, args.dagster_home))
+    os.environ.update({"YOTO_TASK_SPECS": str(specs), "YOTO_RUNS": str(runs), "DAGSTER_HOME": str(home)})
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sys.path.insert(0, str(REPO))  # works before `pip install -e .` too
+
+    import dagster as dg
+
+    import assets_defs  # builds the definitions from YOTO_TASK_SPECS, set above
+    from assets_defs.factory import load_task_folder
+
+    loaded = load_task_folder(specs)
+    names = {t.name: t for t in loaded.tasks}
+    if args.task not in names:
+        broken = [b for b in loaded.invalid if b.file.stem == args.task]
+        if broken:
+            print(f"demo: the task file {broken[0].file} does not load:\n{broken[0].message}", file=sys.stderr)
+        elif not (specs / f"{args.task}.yaml").exists():
+            print(f"demo: task file {specs / (args.task + '.yaml')} is missing, so there is no {args.task!r} group "
+                  f"to run. Tasks found in {specs}: {sorted(names) or 'none'}. Pass another --task, or "
+                  f"--specs / YOTO_TASK_SPECS for another folder.", file=sys.stderr)
+        else:
+            print(f"demo: no task named {args.task!r} in {specs}; tasks found: {sorted(names) or 'none'}",
+                  file=sys.stderr)
+        return 2
+
+    _prepare_home(home)
+    defs = assets_defs.defs
+    keys = sorted(s.key for s in defs.resolve_all_asset_specs() if s.group_name == args.task)
+    print(f"demo: materializing group {args.task!r} ({len(keys)} assets: "
+          f"{', '.join(k.to_user_string() for k in keys)}) on DAGSTER_HOME={home}", flush=True)
+    start = time.perf_counter()
+    with dg.DagsterInstance.get() as instance:
+        result = dg.materialize(list(defs.assets), resources=defs.resources, instance=instance,
+                                selection=dg.AssetSelection.groups(args.task), raise_on_error=False,
+                                tags={"yoto/entry": "make demo"},
+                                run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}})
+    elapsed = time.perf_counter() - start
+    if not result.success:
+        for event in result.all_events:
+            if event.is_step_failure:
+                data = event.step_failure_data
+                print(f"demo: step {event.step_key} failed: {data.error.message if data.error else ''}"
+                      f"{' ' + str(data.user_failure_data.description) if data.user_failure_data else ''}",
+                      file=sys.stderr)
+        print(f"demo: run {result.run_id} failed after {elapsed:.1f} s; see `make ui` for the logs", file=sys.stderr)
+        return 1
+
+    task_dir = runs / args.task
+    print(f"\ndemo: run {result.run_id} succeeded in {elapsed:.1f} s. Results:")
+    for key in keys:
+        folder = task_dir / key.path[-1]
+        files = sorted(p.name for p in folder.iterdir() if not p.name.startswith(".")) if folder.is_dir() else []
+        print(f"  {key.to_user_string():<28} {folder}/  {' '.join(files)}")
+    preview = task_dir / "workcell" / "preview_left.png"
+    if preview.is_file():
+        print(f"  preview (left camera):       {preview}")
+    print(f"\nBrowse the assets, their metadata and this run with `make ui` (http://127.0.0.1:3000).")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

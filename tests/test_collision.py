@@ -1,0 +1,124 @@
+"""Arm-arm, arm-scene and self collision checks with MuJoCo's collision detection, intended
+contacts (fingers on the object being grasped, the gripper on a held object) left out."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from yoto_pipeline.motion import (CollisionChecker, HeldObject, JointLimits, arm_solvers, down_pose,
+                                  plan_joint_trajectory)
+from yoto_pipeline.spec import load_task
+from yoto_pipeline.world.scene import build_scene
+
+FIXTURE = Path(__file__).parent / "fixtures" / "pick_box.yaml"
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene(load_task(FIXTURE))
+
+
+@pytest.fixture(scope="module")
+def checker(scene):
+    return CollisionChecker(scene)
+
+
+@pytest.fixture(scope="module")
+def solvers(scene):
+    return arm_solvers(scene.task.workcell)
+
+
+def _q(solvers, arm, pose, seed=None):
+    res = solvers[arm].solve(pose, q_seed=seed)
+    assert res.success, res.describe()
+    return res.q
+
+
+def _pairs(cols):
+    return {(c.kind, c.arm, c.geom1, c.geom2) for c in cols}
+
+
+def test_home_is_collision_free(scene, checker):
+    assert checker.check(scene.home_q) == []
+
+
+def test_gripper_in_the_table_is_an_arm_scene_collision(scene, checker, solvers):
+    q = _q(solvers, "L", down_pose([0.0, 0.3, 0.0]))   # fingertips 2 cm into the table
+    cols = checker.check({"L": q})
+    assert cols, "fingers inside the table were not detected"
+    assert all(c.kind == "arm_scene" and c.arm == "L" and c.geom2 == "table" for c in cols)
+    assert any(c.geom1.startswith("L/finger") or c.geom1.startswith("L/pad") for c in cols)
+    assert min(c.distance_m for c in cols) < -0.01
+    q_free = _q(solvers, "L", down_pose([0.0, 0.3, 0.05]))  # fingertips 3 cm above
+    assert checker.check({"L": q_free}) == []
+
+
+def test_fingers_on_the_object_to_grasp_are_intended_but_not_the_palm(scene, checker, solvers):
+    block = np.array(scene.poses["block"].xy)
+    # one finger inside the block (TCP shifted along the jaw axis, x here)
+    q = _q(solvers, "L", down_pose([block[0] + 0.03, block[1], 0.03], 0.0))
+    cols = checker.check({"L": q})
+    assert any(c.geom2 == "block/geom" and c.arm == "L" for c in cols)
+    assert checker.check({"L": q}, allowed={"L": {"block"}}) == []
+    assert any(c.geom2 == "block/geom" for c in checker.check({"L": q}, allowed={"R": {"block"}})), \
+        "the other arm's permission must not cover L"
+    # palm pressed into the block top: not a finger, stays a collision
+    q_low = _q(solvers, "L", down_pose([block[0], block[1], 0.005], np.pi / 2))
+    cols = checker.check({"L": q_low}, allowed={"L": {"block"}})
+    assert ("arm_scene", "L", "L/gripper_body", "block/geom") in _pairs(cols)
+
+
+def test_two_arms_at_one_point_collide(scene, checker, solvers):
+    p = [0.05, 0.0, 0.2]
+    qL = _q(solvers, "L", down_pose(p, 0.0))
+    qR = _q(solvers, "R", down_pose(p, np.pi / 2))
+    cols = checker.check({"L": qL, "R": qR})
+    assert any(c.kind == "arm_arm" and c.arm == "LR" for c in cols)
+    assert all(c.geom1.startswith("L/") or c.geom1.startswith("R/") for c in cols)
+
+
+def test_self_collision_is_reported(scene, checker):
+    q = np.radians([-58.2, 65.7, 145.9, -9.8, 90.0, 121.8])  # wrist folded onto the shoulder
+    cols = checker.check({"L": q})
+    assert any(c.kind == "self" and c.arm == "L" for c in cols), [c.describe() for c in cols]
+
+
+def test_trajectory_check_reports_the_first_time_of_each_collision(scene, checker, solvers):
+    limits = JointLimits.from_workcell(scene.task.workcell)
+    home = scene.home_q
+    q_in = _q(solvers, "L", down_pose([0.0, 0.3, -0.01]), home["L"])
+    traj = plan_joint_trajectory(home["L"], q_in, limits)
+    cols = checker.check_trajectory({"L": traj}, {"R": home["R"]})
+    assert cols and all(0 < c.time_s <= traj.duration for c in cols)
+    table = [c for c in cols if c.geom2 == "table"]
+    assert table and min(c.time_s for c in table) < traj.duration
+    q_ok = _q(solvers, "L", down_pose([0.0, 0.3, 0.12]), home["L"])
+    assert checker.check_trajectory({"L": plan_joint_trajectory(home["L"], q_ok, limits)}, {"R": home["R"]}) == []
+
+
+def test_a_held_object_travels_with_the_gripper(scene, checker, solvers):
+    data = scene.make_data()
+    block = np.array(scene.poses["block"].xy)
+    q_grasp = _q(solvers, "L", down_pose([block[0], block[1], 0.03], 0.0))
+    data.qpos[scene.arm_qpos_adr["L"]] = q_grasp
+    import mujoco
+    mujoco.mj_kinematics(scene.model, data)
+    held = checker.held_from_state(data, {"L": "block", "R": None})
+    assert set(held) == {"L"} and isinstance(held["L"], HeldObject)
+    # carry the block over to where the R gripper waits, approaching from its side (+y), jaw
+    # vertical, level with the block's bottom and 2 cm too far in: R meets the carried block
+    p = np.array([0.05, -0.05, 0.2])
+    qL = _q(solvers, "L", down_pose(p, 0.0), q_grasp)
+    T_R = np.eye(4)
+    T_R[:3, :3] = np.column_stack([[-1.0, 0, 0], [0, 0, 1.0], [0, 1.0, 0]])  # jaw vertical, approach +y
+    T_R[:3, 3] = [p[0], p[1] + 0.02, p[2] - 0.03]
+    qR = _q(solvers, "R", T_R)
+    cols = checker.check({"L": qL, "R": qR}, np.array(data.qpos), held=held)
+    assert any(c.arm == "R" and c.geom2 == "block/geom" for c in cols), [c.describe() for c in cols]
+    assert not any(c.kind == "arm_arm" for c in cols)
+    # the same without carrying: the block stayed behind, R touches nothing
+    assert not any(c.geom2 == "block/geom" for c in checker.check({"L": qL, "R": qR}, np.array(data.qpos)))
+    # the holding gripper around its own block is intended
+    assert not any(c.arm == "L" for c in checker.check({"L": qL}, np.array(data.qpos), held=held))

@@ -1,0 +1,252 @@
+"""The bimanual executor in MuJoCo and the oracle runner on the pick_box fixture: friction grasps
+(no weld) of a 5 cm block and a 6 cm can, the motion mask (the holding arm keeps its pose),
+synchronous keyframes arriving together, failure reports, callbacks and frame recording.
+
+world/predicates.py (another engineer's) scores substeps in production; here a minimal
+evaluation of the `lifted`, `grasped` and `all` predicates stands in for it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from yoto_pipeline.motion import (ArmTarget, BimanualExecutor, BimanualKeyframe, down_pose,
+                                  teaching_keyframes)
+from yoto_pipeline.oracle import instance_combinations, run_oracle, run_oracle_all_instances
+from yoto_pipeline.spec import load_task
+from yoto_pipeline.world.scene import build_scene
+
+FIXTURE = Path(__file__).parent / "fixtures" / "pick_box.yaml"
+
+
+@dataclass
+class _Result:
+    passed: bool
+    detail: str
+
+
+class MiniTracker:
+    """Test stand-in for world.predicates.SubstepTracker: lifted, grasped and all."""
+
+    def __init__(self, scene, data):
+        self.model = scene.model
+        self.z0 = {o.name: float(data.body(o.name).xpos[2]) for o in scene.task.spec.objects}
+
+    def _geoms_of(self, obj: str) -> set[int]:
+        m = self.model
+        root = m.body(obj).id
+        return {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == root}
+
+    def _check(self, pred, data) -> _Result:
+        if pred.type == "all":
+            parts = [self._check(p, data) for p in pred.of]
+            return _Result(all(p.passed for p in parts), "; ".join(p.detail for p in parts))
+        if pred.type == "lifted":
+            dz = float(data.body(pred.object).xpos[2]) - self.z0[pred.object]
+            return _Result(dz >= pred.min_height_m, f"{pred.object} lifted {dz:.3f} m (need {pred.min_height_m})")
+        if pred.type == "grasped":
+            geoms = self._geoms_of(pred.object)
+            pads = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{pred.arm}/pad_{s}") for s in ("left", "right")}
+            touching = set()
+            for c in data.contact[:data.ncon]:
+                for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                    if a in pads and b in geoms:
+                        touching.add(a)
+            return _Result(touching == pads, f"{len(touching)}/2 pads of {pred.arm} on {pred.object}")
+        raise NotImplementedError(pred.type)
+
+    def evaluate(self, substep, data) -> _Result:
+        return self._check(substep.success, data)
+
+
+@pytest.fixture(scope="module")
+def task():
+    return load_task(FIXTURE)
+
+
+@pytest.fixture(scope="module")
+def scene(task):
+    return build_scene(task)
+
+
+@pytest.fixture(scope="module")
+def teaching_run(scene):
+    """The pick_box teaching executed once, with frames every 50 steps recording the servo targets."""
+    data = scene.make_data()
+    frames, at_keyframe = [], []
+
+    def on_frame(step, d):
+        frames.append((step, float(d.time), {a: np.array(d.ctrl[scene.arm_actuators[a]]) for a in "LR"},
+                       {a: float(d.ctrl[scene.gripper_actuator[a]]) for a in "LR"}))
+
+    def on_keyframe(k, d):
+        at_keyframe.append((k, float(d.time), float(d.body("block").xpos[2]), float(d.body("can").xpos[2])))
+        return False
+
+    result = BimanualExecutor(scene).run(teaching_keyframes(scene), data, on_keyframe=on_keyframe,
+                                         on_frame=on_frame, frame_every=50)
+    return result, data, frames, at_keyframe
+
+
+def test_teaching_keyframes_follow_the_handkeypose_convention(scene):
+    kfs = teaching_keyframes(scene)
+    assert [kf.arms for kf in kfs] == ["L", "L", "L", "R", "R", "R"]
+    grasp = kfs[1].targets["L"]
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    assert np.allclose(grasp.pose[:3, 3], block + [0, 0, 0.03])
+    assert np.allclose(grasp.pose[:3, 2], [0, 0, -1])      # approach = z
+    assert np.allclose(grasp.pose[:3, 1], [1, 0, 0])       # jaw = y
+    assert np.allclose(grasp.pose[:3, 0], np.cross([1, 0, 0], [0, 0, -1]))
+    assert grasp.grip == "closed" and grasp.object == "block"
+
+
+def test_the_grasps_are_friction_not_welds(scene):
+    m = scene.model
+    types = {int(t) for t in m.eq_type}
+    assert types <= {int(mujoco.mjtEq.mjEQ_JOINT)}, "only the finger couplings may be equality constraints"
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+
+
+def test_pick_box_lifts_both_objects_by_friction(teaching_run, scene):
+    result, data, _, at_keyframe = teaching_run
+    assert result.completed, result.summary()
+    assert not result.failures
+    z_block0, z_can0 = 0.0, 0.0
+    # keyframe 3 (index 2): block lifted with the TCP 12 cm higher; the can still on the table
+    _, _, zb, zc = at_keyframe[2]
+    assert zb - z_block0 > 0.11 and abs(zc - z_can0) < 1e-3
+    _, _, zb, zc = at_keyframe[5]
+    assert zb - z_block0 > 0.11, "the block slipped while the other arm worked"
+    assert zc - z_can0 > 0.12
+    for r in result.keyframes:
+        for arm in r.tcp_position_error_m:
+            assert r.tcp_position_error_m[arm] < 2e-3 and r.tcp_rotation_error_deg[arm] < 0.5, r
+        assert r.planned_duration_s > 0.2 and not r.planned_collisions and not r.live_contacts
+    tracker = MiniTracker(scene, scene.make_data())
+    for sub in scene.task.spec.substeps:
+        assert tracker.evaluate(sub, data).passed
+    # the grasps hold: two more seconds with nothing commanded
+    zb, zc = data.body("block").xpos[2], data.body("can").xpos[2]
+    mujoco.mj_step(scene.model, data, nstep=1000)
+    assert abs(data.body("block").xpos[2] - zb) < 1e-3 and abs(data.body("can").xpos[2] - zc) < 1e-3
+
+
+def test_the_holding_arm_keeps_its_pose(teaching_run, scene):
+    result, _, frames, at_keyframe = teaching_run
+    t_l_done = at_keyframe[2][1]
+    home_R = scene.home_q["R"]
+    q_L_hold = result.keyframes[2].q_target["L"]
+    for _, t, ctrl, grip in frames:
+        if t <= t_l_done:
+            assert np.allclose(ctrl["R"], home_R), "R moved while only L had keyframes"
+        else:
+            assert np.allclose(ctrl["L"], q_L_hold), "L moved while it was holding"
+            assert grip["L"] == pytest.approx(0.0), "L's gripper let go"
+    assert len(frames) == result.sim_steps // 50
+
+
+def test_callback_stops_the_run_early(scene):
+    seen = []
+    result = BimanualExecutor(scene).run(teaching_keyframes(scene), on_keyframe=lambda k, d: seen.append(k) or k == 1)
+    assert seen == [0, 1] and len(result.keyframes) == 2
+    assert result.stopped_by_callback and not result.completed
+
+
+def test_unreachable_keyframe_is_reported_and_stops(scene):
+    kfs = teaching_keyframes(scene)[:1]
+    kfs.append(BimanualKeyframe(1, {"R": ArmTarget(down_pose([0.0, 0.7, 0.2]), "open")}))  # 1.25 m from R
+    kfs.append(BimanualKeyframe(2, {"L": ArmTarget(down_pose([0.0, 0.2, 0.2]), "open")}))
+    result = BimanualExecutor(scene).run(kfs)
+    assert len(result.failures) == 1
+    f = result.failures[0]
+    assert (f.keyframe, f.arm, f.reason) == (1, "R", "ik_unreachable")
+    assert len(result.keyframes) == 2 and not result.keyframes[1].q_target
+    assert not result.completed
+
+
+def test_planned_collision_with_the_table_is_not_executed(scene):
+    kfs = [BimanualKeyframe(0, {"L": ArmTarget(down_pose([0.0, 0.3, -0.01]), "open")})]
+    data = scene.make_data()
+    result = BimanualExecutor(scene).run(kfs, data)
+    assert result.failures and all(f.reason == "collision" and f.keyframe == 0 for f in result.failures)
+    assert any("table" in f.detail for f in result.failures)
+    assert result.sim_steps == 0 and data.time == 0.0
+    assert result.keyframes[0].planned_collisions
+
+
+def test_synchronous_keyframe_moves_both_arms_and_they_arrive_together(scene):
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    can = np.array([*scene.poses["can"].xy, 0.0])
+    home_L = scene.make_data().site("L/tcp").xpos.copy()
+    kfs = [  # L a short step from home, R a long move; then the other way round
+        BimanualKeyframe(0, {"L": ArmTarget(down_pose(home_L + [0.03, -0.03, 0.03], 0.0), "open"),
+                             "R": ArmTarget(down_pose(can + [0.05, 0, 0.25], np.pi / 2), "open")}),
+        BimanualKeyframe(1, {"L": ArmTarget(down_pose(block + [0.1, -0.05, 0.2]), "open"),
+                             "R": ArmTarget(down_pose(can + [0.05, 0.02, 0.22], np.pi / 2), "open")}),
+    ]
+    arrivals: dict[str, list[float]] = {"L": [], "R": []}
+    ex = BimanualExecutor(scene)
+
+    def on_frame(step, d):
+        for a in "LR":
+            arrivals[a].append(float(np.linalg.norm(d.ctrl[scene.arm_actuators[a]] - goal[a])))
+
+    goal: dict[str, np.ndarray] = {}
+    data = scene.make_data()
+    for kf in kfs:
+        # servo targets along the time-scaled plans: both reach their goals at the same step
+        for a in "LR":
+            arrivals[a].clear()
+        res_ik = {a: ex.solve_target(kf.index, a, t.pose, np.array(data.ctrl[scene.arm_actuators[a]]))
+                  for a, t in kf.targets.items()}
+        goal = {a: r[0].q for a, r in res_ik.items()}
+        result = ex.run([kf], data, on_frame=on_frame, frame_every=1)
+        assert result.completed, result.summary()
+        r = result.keyframes[0]
+        assert set(r.q_target) == {"L", "R"}
+        own = r.arm_durations_s
+        assert r.planned_duration_s == pytest.approx(max(own.values()))
+        dt = scene.model.opt.timestep
+        # arrival: the servo target within 0.1 % of the move from the goal
+        arrive = {a: dt * (1 + int(np.flatnonzero(np.array(arrivals[a]) < 1e-3 * arrivals[a][0])[0])) for a in "LR"}
+        shorter = min(own, key=own.get)
+        assert own[shorter] < 0.85 * r.planned_duration_s, "the test needs moves of different lengths"
+        # together, and the shorter move later than its own time-optimal duration would have it
+        assert abs(arrive["L"] - arrive["R"]) < 0.02, (arrive, own)
+        assert min(arrive.values()) > own[shorter] + 0.1, (arrive, own)
+        for a in "LR":
+            assert r.tcp_position_error_m[a] < 2e-3
+
+
+def test_oracle_on_pick_box_passes_both_substeps_calvin_style(task):
+    result = run_oracle(task, tracker_factory=MiniTracker)
+    assert [s.name for s in result.substeps] == ["lift_block", "lift_can"]
+    assert all(s.passed and s.evaluated for s in result.substeps), result.summary()
+    assert result.length == 2 and result.total == 2 and result.success
+    assert result.sim_time_s > 5 and result.wall_time_s > 0
+    assert result.instances == {"block": "wood_block", "can": "soda_can"}
+
+
+def test_oracle_stops_at_the_first_failed_substep(task):
+    class Strict(MiniTracker):
+        def evaluate(self, substep, data):
+            if substep.name == "lift_block":
+                return _Result(False, "forced failure")
+            return super().evaluate(substep, data)
+
+    result = run_oracle(task, tracker_factory=Strict)
+    assert result.length == 0 and not result.success
+    assert result.substeps[0].detail == "forced failure"
+    assert not result.substeps[1].evaluated and not result.substeps[1].passed
+    assert len(result.execution.keyframes) == 3  # stopped at lift_block's end keyframe
+
+
+def test_all_instance_combinations(task):
+    assert instance_combinations(task.spec) == [{"block": "wood_block", "can": "soda_can"}]
+    summary = run_oracle_all_instances(task, tracker_factory=MiniTracker)
+    assert len(summary.results) == 1 and summary.all_passed
+    assert summary.average_length == 2.0 and summary.success_rate == 1.0

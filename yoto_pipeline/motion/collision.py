@@ -1,0 +1,223 @@
+"""Arm-arm and arm-scene collision checks with MuJoCo's own collision detection.
+
+A configuration (qL, qR) is set on a scratch MjData of the scene's model (the objects where the
+caller's state has them), forward kinematics and collision detection run, and the contacts that
+involve an arm geom are classified:
+
+- arm_arm:   a geom of L touches a geom of R;
+- self:      two geoms of one arm touch (pairs close along the chain are excluded in the model);
+- arm_scene: an arm geom touches the table or an object.
+
+Intended contacts are not collisions: an arm's fingers and finger pads touching the object it is
+about to grasp (the object of a closed keyframe), and any part of its gripper touching an object
+it already holds. The table is never intended for arm links. Objects an arm holds move with its
+TCP in the scratch state, so the other arm sees them where they are carried.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..world.robot import ARMS
+from .trajectory import JointTrajectory
+
+
+@dataclass(frozen=True)
+class Collision:
+    kind: str          # "arm_arm", "arm_scene" or "self"
+    arm: str           # arm owning geom1 ("LR" for arm_arm)
+    geom1: str
+    geom2: str
+    body1: str
+    body2: str
+    distance_m: float  # signed contact distance: negative is penetration
+    time_s: float | None = None  # seconds into the checked trajectory (None: a configuration check)
+
+    def describe(self) -> str:
+        when = f" at t={self.time_s:.3f} s" if self.time_s is not None else ""
+        return (f"{self.kind} collision{when}: {self.geom1} ({self.body1}) with {self.geom2} ({self.body2}), "
+                f"distance {self.distance_m * 1e3:.1f} mm")
+
+
+@dataclass(frozen=True)
+class HeldObject:
+    """An object an arm holds, with its body pose in the TCP frame at the time of the check."""
+    object: str
+    T_tcp_object: np.ndarray
+
+
+class CollisionChecker:
+    """Collision queries on a scratch copy of a scene's state.
+
+    clearance_m > 0 also reports arm geoms that come closer than that to anything (a model copy
+    with that contact margin on the arm geoms); 0 reports penetration only.
+    """
+
+    def __init__(self, scene, clearance_m: float = 0.0):
+        self.scene = scene
+        model = scene.model
+        if clearance_m > 0:
+            model = copy.deepcopy(scene.model)
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.clearance_m = float(clearance_m)
+        self.initial_qpos = scene.make_data().qpos.copy()
+        m = model
+        self.geom_names = [m.geom(g).name or f"geom{g}" for g in range(m.ngeom)]
+        self.body_names = [m.body(b).name for b in range(m.nbody)]
+        body_of = m.geom_bodyid
+        self.arm_of = np.full(m.ngeom, "", dtype=object)
+        self.finger_geoms = {a: set() for a in ARMS}
+        self.gripper_geoms = {a: set() for a in ARMS}
+        for g in range(m.ngeom):
+            body = self.body_names[body_of[g]]
+            for a in ARMS:
+                if body.startswith(f"{a}/"):
+                    self.arm_of[g] = a
+                    if body in (f"{a}/finger_left_body", f"{a}/finger_right_body"):
+                        self.finger_geoms[a].add(g)
+                        self.gripper_geoms[a].add(g)
+                    elif body == f"{a}/gripper":
+                        self.gripper_geoms[a].add(g)
+        if clearance_m > 0:
+            arm_geoms = [g for g in range(m.ngeom) if self.arm_of[g]]
+            m.geom_margin[arm_geoms] = clearance_m
+        objects = [o.name for o in scene.task.spec.objects]
+        self.object_of = np.full(m.ngeom, None, dtype=object)
+        for g in range(m.ngeom):
+            root = self.body_names[m.body_rootid[body_of[g]]]
+            for o in objects:
+                if root == o or root.startswith(f"{o}/"):
+                    self.object_of[g] = o
+        self.free_qpos_adr: dict[str, int] = {}
+        for o in objects:
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{o}/free")
+            if jid >= 0 and m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_FREE:
+                self.free_qpos_adr[o] = int(m.jnt_qposadr[jid])
+        self.arm_qpos_adr = scene.arm_qpos_adr
+        self.tcp_site = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{a}/tcp") for a in ARMS}
+
+    # ------------------------------------------------------------------ helpers
+    def tcp_pose(self, data: mujoco.MjData, arm: str) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = data.site_xmat[self.tcp_site[arm]].reshape(3, 3)
+        T[:3, 3] = data.site_xpos[self.tcp_site[arm]]
+        return T
+
+    def held_from_state(self, data: mujoco.MjData, holding: dict[str, str | None]) -> dict[str, HeldObject]:
+        """HeldObject records for the objects each arm holds, from a live state."""
+        out = {}
+        for arm, obj in holding.items():
+            if obj is None:
+                continue
+            body = data.body(obj)
+            T_obj = np.eye(4)
+            T_obj[:3, :3] = np.asarray(body.xmat).reshape(3, 3)
+            T_obj[:3, 3] = body.xpos
+            out[arm] = HeldObject(obj, np.linalg.inv(self.tcp_pose(data, arm)) @ T_obj)
+        return out
+
+    def _set_state(self, q: dict[str, np.ndarray], base_qpos: np.ndarray | None,
+                   held: dict[str, HeldObject] | None) -> None:
+        m, d = self.model, self.data
+        d.qpos[:] = self.initial_qpos if base_qpos is None else base_qpos
+        for arm, qa in q.items():
+            d.qpos[self.arm_qpos_adr[arm]] = qa
+        mujoco.mj_kinematics(m, d)
+        if held:
+            moved = False
+            for arm, h in held.items():
+                adr = self.free_qpos_adr.get(h.object)
+                if adr is None:
+                    continue  # articulated (fixed-base) objects stay where they are
+                T = self.tcp_pose(d, arm) @ h.T_tcp_object
+                quat = np.empty(4)
+                mujoco.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
+                d.qpos[adr:adr + 3] = T[:3, 3]
+                d.qpos[adr + 3:adr + 7] = quat
+                moved = True
+            if moved:
+                mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+
+    def _classify(self, allowed: dict[str, set[str]], held: dict[str, HeldObject],
+                  time_s: float | None, data: mujoco.MjData | None = None) -> list[Collision]:
+        d = self.data if data is None else data
+        found: dict[tuple[int, int], Collision] = {}
+        limit = self.clearance_m if self.clearance_m > 0 else 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist >= limit:
+                continue
+            g1, g2 = int(c.geom1), int(c.geom2)
+            a1, a2 = self.arm_of[g1], self.arm_of[g2]
+            if not a1 and not a2:
+                continue
+            if not a1:  # put the arm geom first
+                g1, g2, a1, a2 = g2, g1, a2, a1
+            if a2 and a2 != a1:
+                kind, arm = "arm_arm", "LR"
+            elif a2 == a1:
+                kind, arm = "self", a1
+            else:
+                obj = self.object_of[g2]
+                if obj is not None:
+                    if obj in allowed.get(a1, ()) and g1 in self.finger_geoms[a1]:
+                        continue
+                    if a1 in held and held[a1].object == obj and g1 in self.gripper_geoms[a1]:
+                        continue
+                kind, arm = "arm_scene", a1
+            key = (min(g1, g2), max(g1, g2))
+            prev = found.get(key)
+            if prev is None or c.dist < prev.distance_m:
+                m = self.model
+                found[key] = Collision(kind, arm, self.geom_names[g1], self.geom_names[g2],
+                                       self.body_names[m.geom_bodyid[g1]], self.body_names[m.geom_bodyid[g2]],
+                                       float(c.dist), time_s)
+        return list(found.values())
+
+    # ------------------------------------------------------------------ queries
+    def contacts_in(self, data: mujoco.MjData, allowed: dict[str, set[str]] | None = None,
+                    holding: dict[str, str | None] | None = None, time_s: float | None = None) -> list[Collision]:
+        """Unintended arm contacts present in a live state (its contact list, from its last step)."""
+        held = {a: HeldObject(o, np.eye(4)) for a, o in (holding or {}).items() if o is not None}
+        return self._classify(allowed or {}, held, time_s, data)
+
+    def check(self, q: dict[str, np.ndarray], base_qpos: np.ndarray | None = None,
+              allowed: dict[str, set[str]] | None = None, held: dict[str, HeldObject] | None = None,
+              time_s: float | None = None) -> list[Collision]:
+        """Collisions of the arms at configurations q (arm -> 6 joint angles; an arm left out stays
+        where base_qpos has it). base_qpos: full scene qpos for the objects (default: the initial
+        state). allowed: per arm, objects its fingers may touch. held: per arm, object it carries."""
+        held = held or {}
+        self._set_state(q, base_qpos, held)
+        return self._classify(allowed or {}, held, time_s)
+
+    def check_trajectory(self, trajectories: dict[str, JointTrajectory], q_hold: dict[str, np.ndarray],
+                         base_qpos: np.ndarray | None = None, allowed: dict[str, set[str]] | None = None,
+                         held: dict[str, HeldObject] | None = None,
+                         max_joint_step_rad: float = 0.01) -> list[Collision]:
+        """Collisions along simultaneous trajectories (arms in q_hold keep their configuration),
+        sampled so that no joint moves more than max_joint_step_rad between checks. Each geom pair
+        is reported once, at the first time it collides."""
+        held = held or {}
+        allowed = allowed or {}
+        if not trajectories:
+            return self.check(q_hold, base_qpos, allowed, held, 0.0)
+        duration = max(t.duration for t in trajectories.values())
+        n = 1
+        for t in trajectories.values():
+            n = max(n, t.path_sample_count(max_joint_step_rad))
+        times = np.linspace(0.0, duration, n + 1)
+        first: dict[tuple[str, str], Collision] = {}
+        for ts in times:
+            q = dict(q_hold)
+            for arm, traj in trajectories.items():
+                q[arm] = traj.at(float(ts))[0]
+            self._set_state(q, base_qpos, held)
+            for col in self._classify(allowed, held, float(ts)):
+                first.setdefault((col.geom1, col.geom2), col)
+        return sorted(first.values(), key=lambda c: (c.time_s or 0.0, c.geom1, c.geom2))
