@@ -121,11 +121,11 @@ keyframes: {count: 11}
 
 # Keyposes of the teaching instances (mineral_water 20 x 6.5, ceramic_mug 9.5 x 8.2: handle bar
 # centre 7.5 cm out from the mug's axis at 5 cm height). The left hand grasps the bottle from the
-# camera side at 9 cm (below the shoulder), jaws across it. Pouring rolls the wrist 110 deg about
-# the approach (world +x): the bottle's top goes toward -y, over the mug, with the mouth 6 cm above
-# the mug's rim and 1 cm short of the mug's axis; the mug then stands 17 cm from the bottle's
-# footprint, lifted 6 cm. Keyposes after the mug is picked are given in the bottle's frame, so the
-# meeting point follows the bottle.
+# camera side at 9 cm (below the shoulder), jaws across it (jaw -y leaves the wrist room to roll).
+# Pouring rolls the wrist 110 deg about the approach (world +x): the bottle's top goes toward -y,
+# over the mug, with the mouth 6 cm above the mug's rim and 1 cm short of the mug's axis; the mug
+# then stands 17 cm from the bottle's footprint, lifted 6 cm. Keyposes after the mug is picked are
+# given in the bottle's frame, so the meeting point follows the bottle.
 teaching:
   fps: 20
   hold_s: 0.6
@@ -137,20 +137,20 @@ teaching:
     # 3 R lift the mug 6 cm
     - {t: 4.5, R: {ref: mug/handle, pos: [0, 0, 0.06], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: closed}}
     # 4 L in front of the bottle, 10 cm out
-    - {t: 6.5, L: {ref: water_bottle, pos: [-0.10, 0, 0.09], approach: [1, 0, 0], jaw: [0, 1, 0], grip: open}}
+    - {t: 6.5, L: {ref: water_bottle, pos: [-0.10, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
     # 5 L grasp the bottle across its body
-    - {t: 8.0, L: {ref: water_bottle, pos: [0, 0, 0.09], approach: [1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    - {t: 8.0, L: {ref: water_bottle, pos: [0, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 6 L lift the bottle 6 cm
-    - {t: 9.5, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    - {t: 9.5, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 7 R bring the mug beside the bottle (mug axis 17 cm toward -y, still 6 cm up)
     - {t: 12.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.11], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 8 L raise the bottle and roll it 110 deg over the mug: pour
-    - {t: 14.5, L: {ref: water_bottle, pos: [0, -0.0566, 0.2526], approach: [1, 0, 0], jaw: [0, -0.342, 0.9397],
+    - {t: 14.5, L: {ref: water_bottle, pos: [0, -0.0566, 0.2526], approach: [1, 0, 0], jaw: [0, 0.342, -0.9397],
                     grip: closed}}
     # 9 L turn the bottle upright again
-    - {t: 17.0, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    - {t: 17.0, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 10 L put the bottle down where it stood and let go
-    - {t: 18.8, L: {ref: water_bottle, pos: [0, 0, 0.093], approach: [1, 0, 0], jaw: [0, 1, 0], grip: open}}
+    - {t: 18.8, L: {ref: water_bottle, pos: [0, 0, 0.093], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
     # 11 R put the mug down where it was held and let go
     - {t: 21.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.053], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
 

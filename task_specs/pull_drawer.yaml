@@ -115,33 +115,35 @@ keyframes: {count: 10}
 # Keyposes of the teaching instances (gray_wooden_drawer 26 x 20 x 10, vaseline_box 7.5 x 6 x 4).
 # Drawer frames have the cabinet's axes: +x out of the front (world -y here), z up. The right hand
 # pinches the bar with the jaws opening vertically, approaching along the body's -x; the left hand
-# presses the cabinet top with open fingers (fingertips 5 mm below the top: TCP at H + 15 mm) and
-# releases the object 5 mm above the tray walls, over the part of the tray pulled out of the
-# cabinet (handle + 19 mm along x once the drawer is out 0.13 m).
+# presses the cabinet top with open fingers (fingertips 4 mm below the top: TCP at H + 16 mm) and
+# drops the object from 5 mm above the cabinet's top (1.6 cm above the tray walls) over the part
+# of the tray pulled out of the cabinet (handle + 19 mm along x once the drawer is out 0.13 m); it
+# carries the object high first, so the straight path from the grasp clears the cabinet. The left
+# jaw points along world -y (away from that arm's base), keeping its wrist mid-range.
 teaching:
   fps: 20
   hold_s: 0.6
   keyframes:
     # 1 R approach the handle (8 cm in front of the bar)
-    - {t: 1.5, R: {ref: drawer/handle, pos: [0.08, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, 1], grip: open}}
+    - {t: 1.5, R: {ref: drawer/handle, pos: [0.08, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: open}}
     # 2 R grasp the handle
-    - {t: 3.0, R: {ref: drawer/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, 1], grip: closed}}
+    - {t: 3.0, R: {ref: drawer/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 3 L stabilise: press the cabinet top behind the drawer
-    - {t: 4.8, L: {ref: drawer, pos: [-0.03, 0, 0.115], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: open}}
+    - {t: 4.8, L: {ref: drawer, pos: [-0.03, 0, 0.116], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 4 R pull the drawer out 0.13 m
-    - {t: 6.8, R: {ref: drawer/handle, pos: [0.13, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, 1], grip: closed}}
-    # 5 L pre-grasp above the object
-    - {t: 8.8, L: {ref: item, pos: [0, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: open}}
+    - {t: 6.8, R: {ref: drawer/handle, pos: [0.13, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
+    # 5 L pre-grasp high above the object (leaving the cabinet top steeply upward)
+    - {t: 8.8, L: {ref: item, pos: [0, 0, 0.25], approach: [0, 0, -1], jaw: [0, -1, 0], grip: open}}
     # 6 L grasp across the object's width, fingertips 1.5 cm above the table
-    - {t: 10.3, L: {ref: item, pos: [0, 0, 0.025], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
+    - {t: 10.3, L: {ref: item, pos: [0, 0, 0.025], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
     # 7 L carry it high over the open drawer
-    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.21], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}}
+    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.21], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
     # 8 L lower and release it just above the tray walls
-    - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: open}}
+    - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 9 L stabilise the cabinet again
-    - {t: 16.3, L: {ref: drawer, pos: [-0.03, 0, 0.115], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: open}}
+    - {t: 16.3, L: {ref: drawer, pos: [-0.03, 0, 0.116], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 10 R push the drawer shut
-    - {t: 18.5, R: {ref: drawer/handle, pos: [-0.003, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, 1], grip: closed}}
+    - {t: 18.5, R: {ref: drawer/handle, pos: [-0.003, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
 
 evaluation:
   trials_per_combination: 2   # 2 per (drawer, object) pair: 2 x 3 x 9 = 54 trials (paper)

@@ -22,7 +22,6 @@ import mujoco
 import numpy as np
 
 from ..world.robot import ARMS
-from .trajectory import JointTrajectory
 
 
 @dataclass(frozen=True)
@@ -44,19 +43,28 @@ class Collision:
 
 @dataclass(frozen=True)
 class HeldObject:
-    """An object an arm holds, with its body pose in the TCP frame at the time of the check."""
+    """An object an arm holds, with its body pose in the TCP frame at the time of the check.
+    rigid: the gripper holds the object's free root body, so the object follows the TCP; False
+    for a part of a mechanism (a drawer's handle), which the scratch state cannot follow."""
     object: str
     T_tcp_object: np.ndarray
+    rigid: bool = True
 
 
 class CollisionChecker:
     """Collision queries on a scratch copy of a scene's state.
 
     clearance_m > 0 also reports arm geoms that come closer than that to anything (a model copy
-    with that contact margin on the arm geoms); 0 reports penetration only.
+    with that contact margin on the arm geoms); 0 reports penetration only, deeper than
+    tolerance_m (geoms resting on each other touch at a distance of about zero).
+
+    A gripper holding a part of a mechanism (a drawer's handle) drives it, which the scratch state
+    cannot follow (a drawer sliding with its contents): the arm's contacts with that object and
+    its gripper's with any object are left to the physics then; its links against other objects,
+    the table and the other arm are still checked.
     """
 
-    def __init__(self, scene, clearance_m: float = 0.0):
+    def __init__(self, scene, clearance_m: float = 0.0, tolerance_m: float = 5e-4):
         self.scene = scene
         model = scene.model
         if clearance_m > 0:
@@ -64,6 +72,7 @@ class CollisionChecker:
         self.model = model
         self.data = mujoco.MjData(model)
         self.clearance_m = float(clearance_m)
+        self.tolerance_m = float(tolerance_m)
         self.initial_qpos = scene.make_data().qpos.copy()
         m = model
         self.geom_names = [m.geom(g).name or f"geom{g}" for g in range(m.ngeom)]
@@ -107,8 +116,11 @@ class CollisionChecker:
         T[:3, 3] = data.site_xpos[self.tcp_site[arm]]
         return T
 
-    def held_from_state(self, data: mujoco.MjData, holding: dict[str, str | None]) -> dict[str, HeldObject]:
-        """HeldObject records for the objects each arm holds, from a live state."""
+    def held_from_state(self, data: mujoco.MjData, holding: dict[str, str | None],
+                        bodies: dict[str, set[int]] | None = None) -> dict[str, HeldObject]:
+        """HeldObject records for the objects each arm holds, from a live state. bodies: per arm,
+        the bodies its pads grip (pad_bodies); a grip on anything but a free object's root body
+        is a grip on a mechanism."""
         out = {}
         for arm, obj in holding.items():
             if obj is None:
@@ -117,7 +129,19 @@ class CollisionChecker:
             T_obj = np.eye(4)
             T_obj[:3, :3] = np.asarray(body.xmat).reshape(3, 3)
             T_obj[:3, 3] = body.xpos
-            out[arm] = HeldObject(obj, np.linalg.inv(self.tcp_pose(data, arm)) @ T_obj)
+            gripped = (bodies or {}).get(arm)
+            rigid = obj in self.free_qpos_adr and (not gripped or gripped == {int(body.id)})
+            out[arm] = HeldObject(obj, np.linalg.inv(self.tcp_pose(data, arm)) @ T_obj, rigid)
+        return out
+
+    def pad_bodies(self, data: mujoco.MjData, arm: str) -> set[int]:
+        """Object bodies the arm's finger pads and fingers touch in a live state."""
+        out = set()
+        for i in range(data.ncon):
+            c = data.contact[i]
+            for g, o in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if g in self.finger_geoms[arm] and self.object_of[o] is not None:
+                    out.add(int(self.model.geom_bodyid[o]))
         return out
 
     def _set_state(self, q: dict[str, np.ndarray], base_qpos: np.ndarray | None,
@@ -131,8 +155,8 @@ class CollisionChecker:
             moved = False
             for arm, h in held.items():
                 adr = self.free_qpos_adr.get(h.object)
-                if adr is None:
-                    continue  # articulated (fixed-base) objects stay where they are
+                if adr is None or not h.rigid:
+                    continue  # mechanisms and fixed-base objects stay where they are
                 T = self.tcp_pose(d, arm) @ h.T_tcp_object
                 quat = np.empty(4)
                 mujoco.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
@@ -144,10 +168,12 @@ class CollisionChecker:
         mujoco.mj_collision(m, d)
 
     def _classify(self, allowed: dict[str, set[str]], held: dict[str, HeldObject],
-                  time_s: float | None, data: mujoco.MjData | None = None) -> list[Collision]:
+                  time_s: float | None, data: mujoco.MjData | None = None,
+                  gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
         d = self.data if data is None else data
+        gripper_allowed = gripper_allowed or {}
         found: dict[tuple[int, int], Collision] = {}
-        limit = self.clearance_m if self.clearance_m > 0 else 0.0
+        limit = self.clearance_m if self.clearance_m > 0 else -self.tolerance_m
         for i in range(d.ncon):
             c = d.contact[i]
             if c.dist >= limit:
@@ -167,8 +193,11 @@ class CollisionChecker:
                 if obj is not None:
                     if obj in allowed.get(a1, ()) and g1 in self.finger_geoms[a1]:
                         continue
-                    if a1 in held and held[a1].object == obj and g1 in self.gripper_geoms[a1]:
+                    if g1 in self.gripper_geoms[a1] and (
+                            (a1 in held and held[a1].object == obj) or obj in gripper_allowed.get(a1, ())):
                         continue
+                    if a1 in held and not held[a1].rigid and (obj == held[a1].object or g1 in self.gripper_geoms[a1]):
+                        continue  # driving a mechanism: see the class notes
                 kind, arm = "arm_scene", a1
             key = (min(g1, g2), max(g1, g2))
             prev = found.get(key)
@@ -188,36 +217,72 @@ class CollisionChecker:
 
     def check(self, q: dict[str, np.ndarray], base_qpos: np.ndarray | None = None,
               allowed: dict[str, set[str]] | None = None, held: dict[str, HeldObject] | None = None,
-              time_s: float | None = None) -> list[Collision]:
+              time_s: float | None = None, gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
         """Collisions of the arms at configurations q (arm -> 6 joint angles; an arm left out stays
         where base_qpos has it). base_qpos: full scene qpos for the objects (default: the initial
-        state). allowed: per arm, objects its fingers may touch. held: per arm, object it carries."""
+        state). allowed: per arm, objects its fingers may touch; gripper_allowed: objects any part
+        of its gripper may touch. held: per arm, object it carries."""
         held = held or {}
         self._set_state(q, base_qpos, held)
-        return self._classify(allowed or {}, held, time_s)
+        return self._classify(allowed or {}, held, time_s, gripper_allowed=gripper_allowed)
 
-    def check_trajectory(self, trajectories: dict[str, JointTrajectory], q_hold: dict[str, np.ndarray],
+    def check_trajectory(self, trajectories: dict, q_hold: dict[str, np.ndarray],
                          base_qpos: np.ndarray | None = None, allowed: dict[str, set[str]] | None = None,
-                         held: dict[str, HeldObject] | None = None,
-                         max_joint_step_rad: float = 0.01) -> list[Collision]:
+                         held: dict[str, HeldObject] | None = None, max_joint_step_rad: float = 0.01,
+                         arriving: dict[str, set[str]] | None = None,
+                         gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
         """Collisions along simultaneous trajectories (arms in q_hold keep their configuration),
         sampled so that no joint moves more than max_joint_step_rad between checks. Each geom pair
-        is reported once, at the first time it collides."""
+        is reported once, at the first time it collides.
+
+        allowed: per arm, objects its fingers may touch all along. arriving: per arm, objects its
+        fingers may touch only from the moment they make contact to the end of the move (the
+        object the keypose goes to: the contact must persist to the end -- touching it on the way
+        and separating again is a collision)."""
         held = held or {}
         allowed = allowed or {}
+        arriving = arriving or {}
         if not trajectories:
-            return self.check(q_hold, base_qpos, allowed, held, 0.0)
+            return self.check(q_hold, base_qpos, allowed, held, 0.0, gripper_allowed)
         duration = max(t.duration for t in trajectories.values())
         n = 1
         for t in trajectories.values():
             n = max(n, t.path_sample_count(max_joint_step_rad))
         times = np.linspace(0.0, duration, n + 1)
+        permissive = {a: set(allowed.get(a, ())) | set(arriving.get(a, ())) for a in set(allowed) | set(arriving)}
         first: dict[tuple[str, str], Collision] = {}
-        for ts in times:
+        arrival_hits: dict[tuple[str, str], list[tuple[int, Collision]]] = {}
+        for i, ts in enumerate(times):
             q = dict(q_hold)
             for arm, traj in trajectories.items():
                 q[arm] = traj.at(float(ts))[0]
             self._set_state(q, base_qpos, held)
-            for col in self._classify(allowed, held, float(ts)):
-                first.setdefault((col.geom1, col.geom2), col)
+            strict = {(c.geom1, c.geom2): c for c in self._classify(allowed, held, float(ts), None, gripper_allowed)}
+            loose = ({(c.geom1, c.geom2) for c in self._classify(permissive, held, float(ts), None, gripper_allowed)}
+                     if arriving else set(strict))
+            for key, col in strict.items():
+                if key in loose:
+                    first.setdefault(key, col)
+                else:  # allowed only as an arrival: decide once the whole move is known
+                    arrival_hits.setdefault(key, []).append((i, col))
+        for key, hits in arrival_hits.items():
+            idx = [i for i, _ in hits]
+            # the contiguous run of contact that reaches the last sample is the arrival
+            hit = set(idx)
+            run_start = n + 1
+            while run_start - 1 >= 0 and (run_start - 1) in hit:
+                run_start -= 1
+            early = [c for i, c in hits if i < run_start]
+            if early:
+                first.setdefault(key, early[0])
         return sorted(first.values(), key=lambda c: (c.time_s or 0.0, c.geom1, c.geom2))
+
+    def touched_objects(self, data: mujoco.MjData, arm: str) -> set[str]:
+        """Objects any gripper geom of the arm touches in a live state."""
+        out = set()
+        for i in range(data.ncon):
+            c = data.contact[i]
+            for g, o in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if g in self.gripper_geoms[arm] and self.object_of[o] is not None:
+                    out.add(self.object_of[o])
+        return out

@@ -1,17 +1,27 @@
 """Run a bimanual keypose sequence in MuJoCo under the motion mask.
 
-For each keyframe: IK for the arms that move (seeded from each arm's previous solution), ruckig
-trajectories from the arms' commanded configurations (synchronous keyframes time-scaled to the
-slower arm so both arrive together), a collision check along the planned path, then the moving
-arms' position servos follow the trajectory step by step while the holding arm's servo targets
-stay where they are. On arrival the grippers take the keyframe's state (open: the servo target
-jumps to the full opening; closed: the target ramps to zero over gripper.close_time_s, squeezing
-with at most the actuator's force limit -- a physical friction grasp, no weld), and the scene
-settles for motion.settle_s. A callback at the end of every keyframe can score the state and
-stop the run.
+For each keyframe: IK for the arms that move (seeded from each arm's previous solution), then a
+motion plan from the arms' commanded configurations:
+
+- an arm whose gripper is closed during the move (it carries or pulls something) moves its TCP
+  along a straight line (linear.py); two arms holding one object keep their relative pose;
+- otherwise a time-optimal ruckig joint trajectory;
+- synchronous keyframes time-scale the arms' trajectories to the slowest one's duration (or share
+  one profile on the straight lines), so both arrive together;
+- the plan is collision-checked along its path; when it collides, a collision-free joint path is
+  searched (planner.py, RRT-connect) and executed as rest-to-rest ruckig segments.
+
+The moving arms' position servos then follow the plan step by step while the holding arm's servo
+targets stay where they are. On arrival the grippers take the keyframe's state (open: the servo
+target jumps to the full opening; closed: the target ramps to zero over gripper.close_time_s and
+the jaws squeeze with at most the actuator's force limit -- a physical friction grasp, no weld),
+and the scene settles for motion.settle_s. The scene's runtime rules (world/runtime.py) are
+applied every 10 steps. A callback at the end of every keyframe can score the state and stop the
+run; another receives frames every N steps for videos.
 """
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -20,16 +30,20 @@ import mujoco
 import numpy as np
 
 from ..world.robot import ARMS
+from ..world.runtime import scene_rules
 from .collision import Collision, CollisionChecker
 from .errors import MotionError
 from .ik import ArmIK, IKResult, arm_solvers, pose_error
 from .keyposes import BimanualKeyframe
-from .trajectory import JointLimits, JointTrajectory, plan_joint_trajectory, synchronize
+from .linear import plan_linear
+from .planner import JointPathPlanner, PlanQuery
+from .trajectory import JointLimits, plan_joint_trajectory, synchronize
 
 KeyframeCallback = Callable[[int, mujoco.MjData], "bool | None"]
 FrameCallback = Callable[[int, mujoco.MjData], None]
 
 FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # half turn about the approach axis
+RULE_EVERY = 10  # physics steps between runtime-rule applications
 
 
 @dataclass(frozen=True)
@@ -55,9 +69,12 @@ class KeyframeReport:
     planned_duration_s: float
     grip: dict[str, str]
     arm_durations_s: dict[str, float] = field(default_factory=dict)  # each arm's own time-optimal duration
+    method: str = "joint"                   # "joint", "linear" or "planned" (collision-free waypoints)
+    segments: int = 1
     tcp_position_error_m: dict[str, float] = field(default_factory=dict)
     tcp_rotation_error_deg: dict[str, float] = field(default_factory=dict)
-    planned_collisions: list[Collision] = field(default_factory=list)
+    planned_collisions: list[Collision] = field(default_factory=list)   # of the executed plan (or the failed one)
+    avoided_collisions: list[Collision] = field(default_factory=list)   # of the direct move the planner avoided
     live_contacts: list[Collision] = field(default_factory=list)
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
@@ -73,6 +90,8 @@ class ExecutionResult:
     wall_time_s: float
     sim_steps: int
     stepping_wall_time_s: float
+    final_holding: dict[str, str | None] = field(default_factory=dict)
+    final_flips: dict[str, bool] = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -90,26 +109,55 @@ class ExecutionResult:
                 f"wall {self.wall_time_s:.2f} s")
 
 
+@dataclass
+class _Contacts:
+    """What the collision checks of one move accept as intended."""
+    allowed: dict[str, set[str]]           # fingers of the arm on these objects, all along
+    arriving: dict[str, set[str]]          # fingers on these, from first contact to the end
+    gripper_allowed: dict[str, set[str]]   # any gripper part on these (leaving a contact)
+    held: dict                             # arm -> HeldObject, riding along with the gripper
+
+    def union(self) -> dict[str, set[str]]:
+        return {a: self.allowed.get(a, set()) | self.arriving.get(a, set()) | self.gripper_allowed.get(a, set())
+                for a in ARMS}
+
+
+@dataclass
+class _Plan:
+    segments: list[dict]            # each: arm -> trajectory, all of one duration
+    q_goal: dict[str, np.ndarray]
+    method: str
+    own: dict[str, float]
+    collisions: list[Collision]
+    avoided: list[Collision]
+
+
 class BimanualExecutor:
     """Executes BimanualKeyframe sequences on a scene's MjData."""
 
     def __init__(self, scene, solvers: dict[str, ArmIK] | None = None, limits: JointLimits | None = None,
                  checker: CollisionChecker | None = None, *, check_collisions: bool = True,
-                 stop_on_collision: bool = True, velocity_feedforward: bool = True,
+                 stop_on_collision: bool = True, plan_around_collisions: bool = True,
+                 linear_when_holding: bool = True, velocity_feedforward: bool = True,
                  jaw_symmetric: bool = True, collision_step_rad: float = 0.01,
-                 monitor_every: int = 10, seed: int = 0):
+                 retreat_m: float = 0.04, monitor_every: int = 10, seed: int = 0):
         self.scene = scene
         cell = scene.task.workcell
         self.cell = cell
         self.solvers = solvers or arm_solvers(cell)
         self.limits = limits or JointLimits.from_workcell(cell)
         self.check_collisions = check_collisions
-        self.checker = checker or (CollisionChecker(scene) if check_collisions or monitor_every else None)
+        self.checker = checker or CollisionChecker(scene)
         self.stop_on_collision = stop_on_collision
+        self.plan_around_collisions = plan_around_collisions
+        self.linear_when_holding = linear_when_holding
         self.jaw_symmetric = jaw_symmetric
         self.collision_step_rad = collision_step_rad
+        self.retreat_m = float(retreat_m)
         self.monitor_every = int(monitor_every)
         self.seed = int(seed)
+        self.planner = JointPathPlanner(self.checker, self.limits)
+        self.rules = scene_rules(scene)
         robot = cell.robot
         kp = robot.position_kp
         damping = np.array([j.damping for j in robot.joints])
@@ -120,42 +168,227 @@ class BimanualExecutor:
         self.close_steps = max(1, int(round(robot.gripper.close_time_s / self.dt)))
         self.settle_steps = int(round(cell.motion.settle_s / self.dt))
 
-    # ------------------------------------------------------------------ planning
-    def solve_target(self, k: int, arm: str, target: np.ndarray, seed_q: np.ndarray
-                     ) -> tuple[IKResult, np.ndarray, bool]:
-        """IK for one arm's target; with a symmetric jaw the target turned half a turn about the
-        approach is the same grasp, and of the two the solution closer to seed_q wins."""
-        rng = np.random.default_rng([self.seed, k, ARMS.index(arm)])
+    # ------------------------------------------------------------------ IK
+    def solve_target(self, k: int, arm: str, target: np.ndarray, seed_q: np.ndarray,
+                     flip: bool | None = None) -> tuple[IKResult, np.ndarray, bool]:
+        """IK for one arm's target. With a symmetric jaw the target turned half a turn about the
+        approach is the same grasp, and of the two the solution closer to seed_q wins -- unless
+        flip is given: an arm holding an object must keep the turn it grasped with (turning the
+        TCP half a turn would turn the object with it)."""
+        if flip is not None:
+            T = target @ FLIP_Z if flip else target
+            rng = np.random.default_rng([self.seed, k, ARMS.index(arm), int(flip)])
+            return self.solvers[arm].solve(T, q_seed=seed_q, rng=rng), T, flip
+        rng = np.random.default_rng([self.seed, k, ARMS.index(arm), 0])
         res = self.solvers[arm].solve(target, q_seed=seed_q, rng=rng)
         best = (res, target, False)
         if self.jaw_symmetric:
             flipped = target @ FLIP_Z
-            rf = self.solvers[arm].solve(flipped, q_seed=seed_q, rng=np.random.default_rng([self.seed, k, ARMS.index(arm), 1]))
+            rf = self.solvers[arm].solve(flipped, q_seed=seed_q,
+                                         rng=np.random.default_rng([self.seed, k, ARMS.index(arm), 1]))
             if rf.success and (not res.success or
                                np.linalg.norm(rf.q - seed_q) < np.linalg.norm(res.q - seed_q) - 1e-9):
                 best = (rf, flipped, True)
         return best
 
+    def choose_flip(self, keyframes: list[BimanualKeyframe], pos: int, arm: str, q_seed: np.ndarray) -> bool | None:
+        """The jaw half-turn for an open arm's move at keyframes[pos], looking ahead: the turn is
+        kept through the arm's coming grasp and hold (turning it while holding would turn the
+        object), so prefer the turn with which every target up to the release is reachable, every
+        held move can go in a straight line, and the joints travel least. None: no preference."""
+        chain = []
+        closed = False
+        for kf in keyframes[pos:]:
+            t = kf.targets.get(arm)
+            if t is None:
+                continue
+            chain.append((kf.index, t))
+            if t.grip == "closed":
+                closed = True
+            elif closed:
+                break  # the release
+        if not closed:
+            return None  # no grasp ahead: the nearest solution of either turn
+        scores = {}
+        for flip in (False, True):
+            q, travel, linear_ok, ok = np.asarray(q_seed, float), 0.0, True, True
+            grip = "open"
+            for k, t in chain:
+                T = t.pose @ FLIP_Z if flip else t.pose
+                res = self.solvers[arm].solve(T, q_seed=q, n_seeds=3,
+                                              rng=np.random.default_rng([self.seed, k, ARMS.index(arm), int(flip), 9]))
+                if not res.success:
+                    ok = False
+                    break
+                if grip == "closed" and self.linear_when_holding:
+                    lin = plan_linear({arm: (self.solvers[arm], self.solvers[arm].fk(q), T, q)}, self.limits)
+                    if lin is None:
+                        linear_ok = False
+                    else:
+                        res_q = lin[arm].q_goal
+                        travel += float(np.abs(res_q - q).sum())
+                        q, grip = res_q, t.grip
+                        continue
+                travel += float(np.abs(res.q - q).sum())
+                q, grip = res.q, t.grip
+            scores[flip] = (not ok, not linear_ok, travel)
+        return min(scores, key=scores.get)
+
+    def _collision_free_goal(self, kf, q_cmd, keeps, data, ctx: "_Contacts", holding, q_goal, targets, flipped,
+                             grip_state) -> None:
+        """When the preferred IK goals collide (arm with arm, table or itself), switch to other
+        IK branches (and the other jaw turn where it is free), nearest to the start first.
+        Updates q_goal / targets / flipped in place; leaves them when nothing better exists."""
+        q_hold = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a not in q_goal}
+        base_qpos = np.array(data.qpos)
+        permissive = ctx.union()
+
+        def free(q: dict[str, np.ndarray]) -> bool:
+            return not self.checker.check({**q_hold, **q}, base_qpos, permissive, ctx.held)
+
+        if free(q_goal):
+            return
+        options: dict[str, list[tuple[float, np.ndarray, np.ndarray, bool]]] = {}
+        for a, target in kf.targets.items():
+            flips = [keeps[a]] if keeps[a] is not None and grip_state[a] == "closed" else (
+                [False, True] if self.jaw_symmetric else [False])
+            opts = []
+            for f in flips:
+                T = target.pose @ FLIP_Z if f else target.pose
+                res = self.solvers[a].solve(T, q_seed=q_cmd[a], n_seeds=24,
+                                            rng=np.random.default_rng([self.seed, kf.index, ARMS.index(a), int(f), 5]))
+                if not res.success:
+                    continue
+                for q in res.alternatives:
+                    # the look-ahead's jaw turn first, then joint distance
+                    cost = float(np.linalg.norm(q - q_cmd[a])) + (10.0 if keeps[a] is not None and f != keeps[a] else 0.0)
+                    opts.append((cost, q, T, f))
+            options[a] = sorted(opts, key=lambda o: o[0])[:8]
+        arms = list(options)
+        combos = sorted(itertools.product(*[options[a] for a in arms]), key=lambda c: sum(o[0] for o in c))
+        for combo in combos[:40]:
+            q = {a: o[1] for a, o in zip(arms, combo)}
+            if free(q):
+                for a, o in zip(arms, combo):
+                    q_goal[a], targets[a], flipped[a] = o[1], o[2], o[3]
+                return
+
+    # ------------------------------------------------------------------ planning
+    def _check(self, segments, q_hold, base_qpos, ctx: "_Contacts", t_offset: float = 0.0) -> list[Collision]:
+        out: list[Collision] = []
+        t0 = t_offset
+        for i, seg in enumerate(segments):
+            # the arriving contact may only be made on the last segment
+            arriving = ctx.arriving if i == len(segments) - 1 else {}
+            for c in self.checker.check_trajectory(seg, q_hold, base_qpos, ctx.allowed, ctx.held,
+                                                   self.collision_step_rad, arriving, ctx.gripper_allowed):
+                out.append(Collision(c.kind, c.arm, c.geom1, c.geom2, c.body1, c.body2, c.distance_m,
+                                     (c.time_s or 0.0) + t0))
+            t0 += max(t.duration for t in seg.values())
+        return out
+
+    def plan_keyframe(self, k: int, q_cmd: dict[str, np.ndarray], q_goal: dict[str, np.ndarray],
+                      targets: dict[str, np.ndarray], data: mujoco.MjData, grip_state: dict[str, str],
+                      holding: dict[str, str | None], ctx: "_Contacts") -> _Plan:
+        """Trajectories from q_cmd (the moving arms' start) to their IK goals, collision-checked."""
+        moving = [a for a in ARMS if a in q_goal]
+        own = {a: plan_joint_trajectory(q_cmd[a], q_goal[a], self.limits) for a in moving}
+        joint = synchronize(own)
+        candidates: list[tuple[str, dict]] = []
+        linear_arms = [a for a in moving if self.linear_when_holding and grip_state[a] == "closed"
+                       and np.abs(q_goal[a] - q_cmd[a]).max() > 1e-9]
+        if linear_arms:
+            T_now = {a: self.solvers[a].fk(q_cmd[a]) for a in linear_arms}  # the commanded pose
+            coupled = None
+            if (len(linear_arms) == 2 and holding["L"] is not None and holding["L"] == holding["R"]):
+                coupled = ("L", "R")
+            lin = plan_linear({a: (self.solvers[a], T_now[a], targets[a], q_cmd[a]) for a in linear_arms},
+                              self.limits, coupled)
+            if lin is not None:
+                own_lin = {**own, **lin}
+                candidates.append(("linear", synchronize(own_lin)))
+                own = own_lin
+        candidates.append(("joint", joint))
+        q_hold = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a not in q_goal}
+        base_qpos = np.array(data.qpos)
+        first_cols: list[Collision] | None = None
+        for method, trajs in candidates:
+            goal = {a: t.q_goal.copy() for a, t in trajs.items()}
+            if not self.check_collisions:
+                return _Plan([trajs], goal, method, {a: o.duration for a, o in own.items()}, [], [])
+            cols = self._check([trajs], q_hold, base_qpos, ctx)
+            if not cols:
+                return _Plan([trajs], goal, method, {a: o.duration for a, o in own.items()}, [], first_cols or [])
+            if first_cols is None:
+                first_cols = cols
+        assert first_cols is not None
+        if self.plan_around_collisions and moving:
+            query = PlanQuery(tuple(moving), np.concatenate([q_cmd[a] for a in moving]),
+                              np.concatenate([q_goal[a] for a in moving]), q_hold, base_qpos, ctx.allowed,
+                              ctx.held, ctx.gripper_allowed, ctx.arriving)
+            path = self.planner.plan(query, np.random.default_rng([self.seed, k, 7]))
+            if path is not None:
+                segments = []
+                for a_q, b_q in zip(path[:-1], path[1:]):
+                    seg = {arm: plan_joint_trajectory(a_q[6 * i:6 * i + 6], b_q[6 * i:6 * i + 6], self.limits)
+                           for i, arm in enumerate(moving)}
+                    segments.append(synchronize(seg))
+                cols = self._check(segments, q_hold, base_qpos, ctx)
+                return _Plan(segments, dict(q_goal), "planned", {a: o.duration for a, o in own.items()},
+                             cols, first_cols)
+        # nothing collision-free: report the preferred (first) candidate's collisions
+        return _Plan([candidates[0][1]], {a: t.q_goal.copy() for a, t in candidates[0][1].items()},
+                     candidates[0][0], {a: o.duration for a, o in own.items()}, first_cols, [])
+
+    def _retreat(self, kf: BimanualKeyframe, q_cmd, data, grip_state, holding, ctx: "_Contacts"):
+        """A straight back-off of retreat_m along -approach for moving arms whose open gripper
+        touches an object (not one it holds); its contacts with those objects are intended while
+        backing off. Returns (segment or None, the contacts context of the segment)."""
+        moves, leaving = {}, {}
+        if self.retreat_m > 0:
+            for a in kf.targets:
+                if grip_state[a] != "open":
+                    continue
+                touched = self.checker.touched_objects(data, a) - {holding[a]}
+                if not touched:
+                    continue
+                T = self.solvers[a].fk(q_cmd[a])
+                T_back = T.copy()
+                T_back[:3, 3] -= self.retreat_m * T[:3, 2]
+                moves[a] = (self.solvers[a], T, T_back, q_cmd[a])
+                leaving[a] = touched
+        if not moves:
+            return None, ctx
+        lin = plan_linear(moves, self.limits)
+        if lin is None:
+            return None, ctx
+        rctx = _Contacts({a: ctx.allowed.get(a, set()) for a in ARMS if a not in moves}, {}, leaving, ctx.held)
+        return synchronize(lin), rctx
+
     # ------------------------------------------------------------------ stepping
     def _step(self, data: mujoco.MjData, n: int, counters: dict, on_frame: FrameCallback | None,
               frame_every: int) -> None:
-        """n physics steps with the current ctrl, emitting frames every frame_every steps."""
+        """n physics steps with the current ctrl: runtime rules every RULE_EVERY steps, frames every
+        frame_every steps."""
         m = self.scene.model
+        frames = on_frame is not None and frame_every > 0
         while n > 0:
-            chunk = n
-            if on_frame is not None and frame_every > 0:
-                chunk = min(n, frame_every - counters["steps"] % frame_every)
+            chunk = min(n, RULE_EVERY - counters["steps"] % RULE_EVERY)
+            if frames:
+                chunk = min(chunk, frame_every - counters["steps"] % frame_every)
             t0 = time.perf_counter()
             mujoco.mj_step(m, data, nstep=chunk)
             counters["step_wall"] += time.perf_counter() - t0
             counters["steps"] += chunk
             n -= chunk
-            if on_frame is not None and frame_every > 0 and counters["steps"] % frame_every == 0:
+            if counters["steps"] % RULE_EVERY == 0:
+                self.rules.apply(data)
+            if frames and counters["steps"] % frame_every == 0:
                 on_frame(counters["steps"], data)
 
     def _monitor(self, data, report: KeyframeReport, allowed, holding) -> None:
         """Record unintended arm contacts of the live state (called every monitor_every steps)."""
-        if self.checker is None or not self.monitor_every:
+        if not self.monitor_every:
             return
         seen = {(c.geom1, c.geom2) for c in report.live_contacts}
         for c in self.checker.contacts_in(data, allowed, holding, float(data.time)):
@@ -165,10 +398,13 @@ class BimanualExecutor:
     # ------------------------------------------------------------------ the run
     def run(self, keyframes: list[BimanualKeyframe], data: mujoco.MjData | None = None,
             on_keyframe: KeyframeCallback | None = None, on_frame: FrameCallback | None = None,
-            frame_every: int = 0) -> ExecutionResult:
+            frame_every: int = 0, holding: dict[str, str | None] | None = None,
+            flips: dict[str, bool] | None = None) -> ExecutionResult:
         """Execute the keyframes on data (default: a fresh initial state). on_keyframe(k, data) is
         called after keyframe k settled; returning True stops the run. on_frame(step, data) is
-        called every frame_every physics steps (for videos)."""
+        called every frame_every physics steps (for videos). holding / flips: the object each arm
+        already holds and the jaw half-turn it holds it with, when data is a state in the middle of
+        a sequence (ExecutionResult.final_holding / final_flips of the run before)."""
         scene, m = self.scene, self.scene.model
         if data is None:
             data = scene.make_data()
@@ -178,73 +414,102 @@ class BimanualExecutor:
         grip_act = scene.gripper_actuator
         q_cmd = {a: np.array(data.ctrl[act[a]], float) for a in ARMS}
         grip_state = {a: "open" if data.ctrl[grip_act[a]] >= 0.5 * self.max_opening else "closed" for a in ARMS}
-        holding: dict[str, str | None] = {a: None for a in ARMS}
+        holding = {a: (holding or {}).get(a) for a in ARMS}
+        last_object: dict[str, str | None] = dict(holding)
+        flip_state: dict[str, bool] = {a: bool((flips or {}).get(a, False)) for a in ARMS}  # jaw half-turn of each arm's last target
+        held_bodies: dict[str, set[int]] = {a: self.checker.pad_bodies(data, a) for a in ARMS if holding[a]}
         counters = {"steps": 0, "step_wall": 0.0}
         reports: list[KeyframeReport] = []
         failures: list[Failure] = []
         stopped = False
 
-        for kf in keyframes:
+        for pos, kf in enumerate(keyframes):
             k = kf.index
             kwall = time.perf_counter()
+            # Intended contacts. An arm that holds its pose keeps the contact its last keyframe made
+            # (fingers on that object); a moving arm may make contact with the object its keypose
+            # refers to (fingers, contact lasting to the end: grasping, pressing, pushing); a
+            # gripper may touch the object it holds (which rides along in the checks). A moving
+            # open gripper that touches an object first backs off along its approach axis.
+            held = self.checker.held_from_state(data, holding, held_bodies)
+            ctx = _Contacts({a: {last_object[a]} for a in ARMS if a not in kf.targets and last_object[a]},
+                            {a: {t.object} for a, t in kf.targets.items() if t.object}, {}, held)
             # --- IK for the moving arms
-            ik, q_goal, targets, flipped = {}, {}, {}, {}
+            ik, q_goal, targets, flipped, keeps = {}, {}, {}, {}, {}
+            ik_failures = []
             for arm, target in kf.targets.items():
-                res, T, flip = self.solve_target(k, arm, target.pose, q_cmd[arm])
+                if grip_state[arm] == "closed":
+                    keep = flip_state[arm]
+                elif self.jaw_symmetric:
+                    keep = self.choose_flip(keyframes, pos, arm, q_cmd[arm])
+                else:
+                    keep = False
+                keeps[arm] = keep
+                res, T, flip = self.solve_target(k, arm, target.pose, q_cmd[arm], keep)
                 ik[arm] = res
                 if not res.success:
-                    failures.append(Failure(k, arm, f"ik_{res.reason}", res.describe()))
+                    ik_failures.append(Failure(k, arm, f"ik_{res.reason}", res.describe()))
                     continue
                 q_goal[arm], targets[arm], flipped[arm] = res.q, T, flip
-            if failures:
-                reports.append(KeyframeReport(k, kf.arms, {a: q_cmd[a].copy() for a in kf.targets}, q_goal, ik,
-                                              flipped, targets, 0.0, {a: t.grip for a, t in kf.targets.items()},
+            grips = {a: t.grip for a, t in kf.targets.items()}
+            q_start = {a: q_cmd[a].copy() for a in kf.targets}
+            if ik_failures:
+                failures.extend(ik_failures)
+                reports.append(KeyframeReport(k, kf.arms, q_start, q_goal, ik, flipped, targets, 0.0, grips,
                                               sim_time_s=float(data.time), wall_time_s=time.perf_counter() - kwall))
                 break
-            # --- trajectories
+            if self.check_collisions:
+                self._collision_free_goal(kf, q_cmd, keeps, data, ctx, holding, q_goal, targets, flipped, grip_state)
+            for a, f in flipped.items():
+                flip_state[a] = f
+            for a, t in kf.targets.items():
+                last_object[a] = t.object
             try:
-                own = {a: plan_joint_trajectory(q_cmd[a], q_goal[a], self.limits) for a in q_goal}
-                trajs = synchronize(own)
+                retreat, rctx = self._retreat(kf, q_cmd, data, grip_state, holding, ctx)
+                q_from = dict(q_cmd)
+                for a, tr in (retreat or {}).items():
+                    q_from[a] = tr.q_goal.copy()
+                plan = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
             except MotionError as exc:
                 failures.append(Failure(k, kf.arms, "trajectory", str(exc)))
+                reports.append(KeyframeReport(k, kf.arms, q_start, q_goal, ik, flipped, targets, 0.0, grips,
+                                              sim_time_s=float(data.time), wall_time_s=time.perf_counter() - kwall))
                 break
-            duration = max((t.duration for t in trajs.values()), default=0.0)
-            report = KeyframeReport(k, kf.arms, {a: q_cmd[a].copy() for a in kf.targets}, q_goal, ik, flipped,
-                                    targets, duration, {a: t.grip for a, t in kf.targets.items()},
-                                    {a: t.duration for a, t in own.items()})
+            if retreat:
+                q_hold = {a: np.array(data.qpos[scene.arm_qpos_adr[a]]) for a in ARMS if a not in retreat}
+                r_cols = self._check([retreat], q_hold, np.array(data.qpos), rctx)
+                t_r = max(t.duration for t in retreat.values())
+                shifted = [Collision(c.kind, c.arm, c.geom1, c.geom2, c.body1, c.body2, c.distance_m,
+                                     (c.time_s or 0.0) + t_r) for c in plan.collisions]
+                plan = _Plan([retreat] + plan.segments, plan.q_goal, f"retreat+{plan.method}", plan.own,
+                             r_cols + shifted, plan.avoided)
+            allowed = {a: v | rctx.union().get(a, set()) for a, v in ctx.union().items()} if retreat else ctx.union()
+            duration = sum(max(t.duration for t in seg.values()) for seg in plan.segments)
+            report = KeyframeReport(k, kf.arms, q_start, plan.q_goal, ik, flipped, targets, duration, grips,
+                                    plan.own, plan.method, len(plan.segments),
+                                    planned_collisions=plan.collisions, avoided_collisions=plan.avoided)
             reports.append(report)
-            # Fingers may touch the object they are going to close on; held objects ride along.
-            allowed = {a: {t.object} for a, t in kf.targets.items() if t.grip == "closed" and t.object}
-            for a, obj in holding.items():
-                if obj is not None:
-                    allowed.setdefault(a, set()).add(obj)
-            # --- collision check along the plan
-            if self.check_collisions and self.checker is not None:
-                held = self.checker.held_from_state(data, holding)
-                q_hold = {a: np.array(data.qpos[scene.arm_qpos_adr[a]]) for a in ARMS if a not in trajs}
-                cols = self.checker.check_trajectory(trajs, q_hold, np.array(data.qpos), allowed, held,
-                                                     self.collision_step_rad)
-                report.planned_collisions = cols
-                if cols:
-                    for c in cols[:3]:
-                        failures.append(Failure(k, c.arm, "collision", c.describe()))
-                    if self.stop_on_collision:
-                        report.sim_time_s = float(data.time)
-                        report.wall_time_s = time.perf_counter() - kwall
-                        break
-            # --- follow the trajectories
-            samples = {a: t.sample(self.dt) for a, t in trajs.items()}
-            n = max((len(s[0]) for s in samples.values()), default=0)
-            for i in range(n):
-                for a, (_, Q, V) in samples.items():
-                    j = min(i, len(Q) - 1)
-                    data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
-                self._step(data, 1, counters, on_frame, frame_every)
-                if self.monitor_every and i % self.monitor_every == self.monitor_every - 1:
-                    self._monitor(data, report, allowed, holding)
-            for a in trajs:
-                data.ctrl[act[a]] = q_goal[a]
-                q_cmd[a] = q_goal[a].copy()
+            if plan.collisions:
+                for c in plan.collisions[:3]:
+                    failures.append(Failure(k, c.arm, "collision", c.describe()))
+                if self.stop_on_collision:
+                    report.sim_time_s = float(data.time)
+                    report.wall_time_s = time.perf_counter() - kwall
+                    break
+            # --- follow the plan
+            for seg in plan.segments:
+                samples = {a: t.sample(self.dt) for a, t in seg.items()}
+                n = max(len(s[0]) for s in samples.values())
+                for i in range(n):
+                    for a, (_, Q, V) in samples.items():
+                        j = min(i, len(Q) - 1)
+                        data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
+                    self._step(data, 1, counters, on_frame, frame_every)
+                    if self.monitor_every and i % self.monitor_every == self.monitor_every - 1:
+                        self._monitor(data, report, allowed, holding)
+            for a, q in plan.q_goal.items():
+                data.ctrl[act[a]] = q
+                q_cmd[a] = q.copy()
             # --- gripper actions
             closing = [a for a, t in kf.targets.items() if t.grip == "closed" and grip_state[a] == "open"]
             opening = [a for a, t in kf.targets.items() if t.grip == "open" and grip_state[a] == "closed"]
@@ -264,6 +529,7 @@ class BimanualExecutor:
                 for a in closing:
                     grip_state[a] = "closed"
                     holding[a] = kf.targets[a].object
+                    held_bodies[a] = self.checker.pad_bodies(data, a)
             elif opening:
                 self._step(data, self.close_steps, counters, on_frame, frame_every)
             # --- settle
@@ -275,7 +541,7 @@ class BimanualExecutor:
                 self._monitor(data, report, allowed, holding)
             mujoco.mj_forward(m, data)
             for a, T in targets.items():
-                ep, er = pose_error(self.checker.tcp_pose(data, a) if self.checker else _site_pose(data, a), T)
+                ep, er = pose_error(self.checker.tcp_pose(data, a), T)
                 report.tcp_position_error_m[a] = ep
                 report.tcp_rotation_error_deg[a] = er
             report.sim_time_s = float(data.time)
@@ -285,18 +551,11 @@ class BimanualExecutor:
                 break
 
         return ExecutionResult(reports, failures, len(keyframes), stopped, float(data.time) - sim0,
-                               time.perf_counter() - wall0, counters["steps"], counters["step_wall"])
-
-
-def _site_pose(data: mujoco.MjData, arm: str) -> np.ndarray:
-    site = data.site(f"{arm}/tcp")
-    T = np.eye(4)
-    T[:3, :3] = np.asarray(site.xmat).reshape(3, 3)
-    T[:3, 3] = site.xpos
-    return T
+                               time.perf_counter() - wall0, counters["steps"], counters["step_wall"],
+                               dict(holding), dict(flip_state))
 
 
 def execute(scene, keyframes: list[BimanualKeyframe], data: mujoco.MjData | None = None, **kwargs) -> ExecutionResult:
     """One-shot convenience: a BimanualExecutor with default settings runs the keyframes."""
-    run_keys = {k: kwargs.pop(k) for k in ("on_keyframe", "on_frame", "frame_every") if k in kwargs}
+    run_keys = {k: kwargs.pop(k) for k in ("on_keyframe", "on_frame", "frame_every", "holding", "flips") if k in kwargs}
     return BimanualExecutor(scene, **kwargs).run(keyframes, data, **run_keys)

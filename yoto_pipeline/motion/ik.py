@@ -33,6 +33,7 @@ class IKResult:
     seed: which seed produced the returned (or best) configuration: "current", "home", "random<i>".
     solutions: how many distinct converged solutions the seeds found.
     best_q: the configuration with the lowest residual (equals q on success), for diagnosis.
+    alternatives: every distinct converged solution, closest to the seed first (q is the first).
     """
     success: bool
     q: np.ndarray | None
@@ -43,6 +44,7 @@ class IKResult:
     iterations: int
     solutions: int = 0
     best_q: np.ndarray | None = field(default=None, repr=False)
+    alternatives: tuple = field(default=(), repr=False)
 
     def describe(self) -> str:
         state = "reached" if self.success else f"failed ({self.reason})"
@@ -193,9 +195,10 @@ class ArmIK:
                     break
         assert best is not None
         if solutions:
-            name, q, ep, er = min(solutions, key=lambda s: float(np.linalg.norm(s[1] - reference)))
+            ordered = sorted(solutions, key=lambda s: float(np.linalg.norm(s[1] - reference)))
+            name, q, ep, er = ordered[0]
             return IKResult(True, q.copy(), ep, float(np.degrees(er)), "ok", name, iterations,
-                            len(solutions), q.copy())
+                            len(solutions), q.copy(), tuple(s[1].copy() for s in ordered))
         name, q, ep, er = best
         reason = "unreachable" if ep > UNREACHABLE_POSITION_M else "not_converged"
         return IKResult(False, None, ep, float(np.degrees(er)), reason, name, iterations, 0, q.copy())

@@ -187,7 +187,8 @@ def semantic_problems(spec: TaskSpec, spec_dir: Path | None = None) -> list[Prob
             out.append((spath + ("object",), f"unknown object {sub.object!r}; expected one of {names}"))
         if sub.end_keyframe <= previous_end:
             out.append((spath + ("end_keyframe",),
-                        f"substeps end at increasing keyframes; {sub.end_keyframe} does not follow {previous_end}"))
+                        f"substeps must end at increasing keyframes; {sub.end_keyframe} is not after the "
+                        f"previous substep's end keyframe {previous_end}"))
         elif sub.end_keyframe > len(keyframes):
             out.append((spath + ("end_keyframe",),
                         f"keyframe {sub.end_keyframe} does not exist; the teaching has {len(keyframes)}"))

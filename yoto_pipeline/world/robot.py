@@ -148,7 +148,8 @@ def _gripper_xml(robot: RobotSpec, p: str, bodies: list[str]) -> str:
     tcp_z = L + fl - g.tcp_depth_m
     out = [f'<body name="{p}gripper" pos="{_vec(pos)}" quat="{mj_quat(R_mount)}" gravcomp="1">',
            f'<inertial pos="0 0 {L / 2}" mass="{g.mass_kg}" diaginertia="0.001 0.001 0.0006"/>',
-           f'<geom name="{p}gripper_body" type="box" pos="0 0 {L / 2}" size="0.03 {half + ft + 0.005} {L / 2}" '
+           # housing 94 mm along the jaw axis (DH PGI-140-80 class); the open fingers stand 6 mm out
+           f'<geom name="{p}gripper_body" type="box" pos="0 0 {L / 2}" size="0.03 {half + 0.007} {L / 2}" '
            f'rgba="0.2 0.2 0.22 1" class="arm"/>',
            f'<site name="{p}tcp" pos="0 0 {tcp_z}" size="0.006" rgba="1 0.2 0.2 1"/>']
     for side, sign in (("left", 1), ("right", -1)):

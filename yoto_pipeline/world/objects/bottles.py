@@ -17,8 +17,14 @@ water_bottle (H x D, H = height to the mouth rim)
     A hollow bottle: a floor disc, a wall of N_WALL flat plates, a conical shoulder of tilted
     plates and a neck of plates around the mouth (inner diameter mouth_diameter_cm). It holds
     `particles` free spheres of radius particle_radius_m (condim 1, water density), bodies
-    "<obj>/water_000" ..., stacked on a hexagonal lattice above the floor. The instance mass is
-    the empty bottle's; the water adds its own.
+    "<obj>/water_000" ..., stacked on a hexagonal lattice above the floor; they are frictionless
+    (priority above every other geom, so all their contacts are condim 1). The instance mass is
+    the empty bottle's; the water adds its own. ObjectXml.container is the bottle's interior (a
+    cylinder from the floor to the mouth), for particles_in predicates. The shoulder is a long
+    22 deg cone and the mouth at least MIN_MOUTH_PARTICLES particle diameters wide, so that tilting
+    the bottle 110 deg empties it (a flat shoulder or a narrow mouth traps or jams particles).
+    Tuned with the workcell's Newton solver; with CG at 50 iterations a squeezed bottle's particles
+    burst through its walls (100-200 iterations hold).
 """
 from __future__ import annotations
 
@@ -27,16 +33,19 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .base import ObjectContext, ObjectXml
+from .base import ContainerSpec, ObjectContext, ObjectXml
 
 CAP_GAP_M = 0.001            # neck top to cap bottom while threaded
+CAPPED_SHOULDER_SLOPE = 2.5  # shoulder length per unit of radius change (neck radius = 0.7 cap radius)
 CAP_SHELL_DENSITY = 250.0    # kg/m^3 of the cap's outer cylinder: a hollow plastic cap, ~4.5 g for 3.4x2 cm
 CAP_TURN_ARMATURE = 0.01     # kg m^2; >= 0.01 (a low-inertia hinge with frictionloss creeps), and no more:
                              # its inertia reacts on the bottle when the wrist twists fast
 CAP_RISE_FRICTION_N = 0.5    # with CAP_RISE_ARMATURE: keeps the seat still once the thread is released
 CAP_RISE_ARMATURE = 0.01     # kg; stiffens the thread equality (its effective mass)
 THREAD_EXTRA_TURNS = 1.0     # hinge/slide range beyond free_after_turns
-WEAK_SOLREF = "0.004 1"
+SEAT_MASS_KG = 0.001         # the thread's geometry-less seat (counted in the bottle's mass)
+# thread and cap weld: stiff (the minimum 2 timesteps), so the cap follows the seat within a degree
+THREAD_SOLREF = "0.004 1"
 # The cap is light (a few grams): MuJoCo's soft contacts scale with the lighter body's mass, so
 # under a 30 N squeeze the workcell's pad contact (solref 0.01) lets the pads sink ~3 mm into it.
 # The cap's own contact parameters win (priority above the pads'), stiff but the same friction.
@@ -51,6 +60,7 @@ NECK_LENGTH_M = 0.015
 SHOULDER_SLOPE = 2.5          # shoulder length per unit of radius change (a 22 deg cone): drains at 110 deg tilt
 WATER_DENSITY = 1000.0
 PARTICLE_GAP_M = 0.0006      # lattice spacing beyond touching
+MIN_MOUTH_PARTICLES = 2.5    # mouth diameter in particle diameters: 2.6 poured 50/60 at 110 deg, 3.0 58/60, 3.2 60/60
 
 
 def _err(ctx: ObjectContext, message: str):
@@ -110,12 +120,12 @@ def build_capped_bottle(ctx: ObjectContext) -> ObjectXml:
     neck_top = h - cap_h - CAP_GAP_M
     neck_len = min(NECK_LENGTH_M, 0.15 * h)
     shoulder_top = neck_top - neck_len
-    shoulder_len = min((r - neck_r) * SHOULDER_SLOPE, 0.3 * h)
+    shoulder_len = min((r - neck_r) * CAPPED_SHOULDER_SLOPE, 0.3 * h)
     body_top = shoulder_top - shoulder_len
     if body_top < 0.3 * h:
         raise _err(ctx, f"height {h * 100:g} cm leaves no bottle body below a {cap_h * 100:g} cm cap")
     m_cap = cap_mass_kg(cap_d, cap_h)
-    m_bottle = ctx.instance.mass_kg - m_cap
+    m_bottle = ctx.instance.mass_kg - m_cap - SEAT_MASS_KG
     if m_bottle <= 0:
         raise _err(ctx, f"mass_kg {ctx.instance.mass_kg} must exceed the cap's own {m_cap:.4f} kg")
 
@@ -136,7 +146,7 @@ def build_capped_bottle(ctx: ObjectContext) -> ObjectXml:
         f'size="{neck_r:.9g} {neck_len / 2 + 1e-4:.9g}" rgba="{ctx.rgba}" class="object" mass="0"/>',
         ctx.site("body"),
         f'<body name="{n}/cap_seat" pos="0 0 {seat_z:.9g}">',
-        '<inertial pos="0 0 0" mass="0.001" diaginertia="1e-7 1e-7 1e-7"/>',
+        f'<inertial pos="0 0 0" mass="{SEAT_MASS_KG}" diaginertia="1e-7 1e-7 1e-7"/>',
         f'<joint name="{n}/cap_turn" type="hinge" axis="0 0 1" range="0 {max_turn:.9g}" limited="true" '
         f'armature="{CAP_TURN_ARMATURE}" frictionloss="{friction:.9g}" damping="0.001"/>',
         f'<joint name="{n}/cap_rise" type="slide" axis="0 0 1" range="0 {pitch * (turns + THREAD_EXTRA_TURNS):.9g}" '
@@ -154,8 +164,8 @@ def build_capped_bottle(ctx: ObjectContext) -> ObjectXml:
     ])
     equalities = (
         f'<joint name="{n}/thread" joint1="{n}/cap_rise" joint2="{n}/cap_turn" '
-        f'polycoef="0 {pitch / (2 * np.pi):.9g} 0 0 0" solref="{WEAK_SOLREF}" solimp="{STIFF_SOLIMP}"/>'
-        f'<weld name="{n}/cap_hold" body1="{n}/cap_seat" body2="{n}/cap" solref="{WEAK_SOLREF}" solimp="{STIFF_SOLIMP}"/>')
+        f'polycoef="0 {pitch / (2 * np.pi):.9g} 0 0 0" solref="{THREAD_SOLREF}" solimp="{STIFF_SOLIMP}"/>'
+        f'<weld name="{n}/cap_hold" body1="{n}/cap_seat" body2="{n}/cap" solref="{THREAD_SOLREF}" solimp="{STIFF_SOLIMP}"/>')
     rules = [{"type": "release_equalities", "name": f"{n}/cap_release", "joint": f"{n}/cap_turn",
               "min_value": float(2 * np.pi * turns), "equalities": [f"{n}/thread", f"{n}/cap_hold"]}]
     return ObjectXml(body=body, assets=assets, equalities=equalities, runtime_rules=rules)
@@ -228,9 +238,10 @@ def build_water_bottle(ctx: ObjectContext) -> ObjectXml:
     pr = ctx.param("particle_radius_m")
     if count < 1 or pr <= 0:
         raise _err(ctx, f"particles ({count}) must be >= 1 and particle_radius_m ({pr}) > 0")
-    if not 2.2 * pr < 2 * mouth_r < d - 2 * WALL_M:
-        raise _err(ctx, f"mouth_diameter_cm {mouth_r * 200:g} must exceed 2.2 particle diameters "
-                        f"({4.4 * pr * 100:.2g} cm) and stay inside the bottle ({(d - 2 * WALL_M) * 100:g} cm)")
+    if not MIN_MOUTH_PARTICLES * 2 * pr <= 2 * mouth_r < d - 2 * WALL_M:
+        raise _err(ctx, f"mouth_diameter_cm {mouth_r * 200:g} must be at least {MIN_MOUTH_PARTICLES:g} particle "
+                        f"diameters ({MIN_MOUTH_PARTICLES * 2 * pr * 100:.3g} cm; narrower mouths jam the "
+                        f"particles) and below the bottle's inner diameter ({(d - 2 * WALL_M) * 100:g} cm)")
     r_in = r - WALL_M
     neck_bottom = h - NECK_LENGTH_M
     shoulder_len = (r_in - mouth_r) * SHOULDER_SLOPE
@@ -270,7 +281,8 @@ def build_water_bottle(ctx: ObjectContext) -> ObjectXml:
             f'<inertial pos="0 0 0" mass="{pm:.9g}" diaginertia="{_f(inertia, inertia, inertia)}"/>'
             f'<geom name="{pname}/geom" type="sphere" size="{pr:.9g}" condim="1" priority="2" '
             f'friction="0 0 0" solref="0.005 1" solimp="0.95 0.99 0.001" mass="0" rgba="0.25 0.5 0.95 1"/></body>')
-    return ObjectXml(body=body + "\n" + "\n".join(particles), particle_bodies=names)
+    interior = ContainerSpec(body=n, shape="cylinder", floor=(0.0, 0.0, FLOOR_M), height=h - FLOOR_M, radius=r_in)
+    return ObjectXml(body=body + "\n" + "\n".join(particles), particle_bodies=names, container=interior)
 
 
 BUILDERS = {"capped_bottle": build_capped_bottle, "water_bottle": build_water_bottle}

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .base import ObjectContext, ObjectXml
 
@@ -41,7 +42,6 @@ def _f(*values: float) -> str:
 
 
 def _quat_from_columns(x, y, z) -> str:
-    from scipy.spatial.transform import Rotation
     qx, qy, qz, qw = Rotation.from_matrix(np.column_stack([x, y, z])).as_quat()
     return _f(qw, qx, qy, qz)
 

@@ -1,0 +1,158 @@
+# flip basket (YOTO paper, appendix "Rollouts of two new tasks"): flip a non-prehensile woven
+# basket, resting mouth down, 180 deg so that its mouth faces up. Too wide for either gripper, it
+# is held between the two hands: synchronous, both hands at every keyframe. Four substeps: close
+# in on the basket's long walls (LR), lift it (LR), turn it over (LR), put it down (LR).
+# 12 keyframes.
+#
+# Frames (world/objects/basket.py): the body frame sits at the centre of the mouth on the table,
+# x along the length, y across, z up; the floor is the top plate. "basket/rim" sits at the mouth's
+# centre with its z axis out of the mouth (down at first): flipping the basket turns it up. The
+# hands point at each other (L along world -y, R along +y), their closed fingertips pressing the
+# long walls at half height, jaws along x (the gripper bodies stay 3 cm above the table). Turning
+# the basket about world y is a roll of both wrists about their approach, opposite ways (L
+# twist -theta, R +theta), in 60 deg steps (each under 180 deg, so the IK keeps the direction);
+# the squeeze axis is at half height, so the basket sets down mouth up at the same hand height.
+# Units: metres, degrees.
+name: flip_basket
+description: >-
+  Both hands squeeze the mouth-down basket's long walls, lift it 11 cm, roll it over 180 deg
+  between them and set it down mouth up.
+workcell: workcell.yaml
+synchronous: true
+
+objects:
+  - name: basket
+    kind: basket
+    instances:
+      - {category: wicker_basket, size_cm: [24, 16, 12], mass_kg: 0.2, color: [0.65, 0.48, 0.28]}
+      - {category: rattan_basket, size_cm: [26, 17, 12], mass_kg: 0.25, color: [0.5, 0.34, 0.18]}
+      - {category: seagrass_basket, size_cm: [22, 16, 11], mass_kg: 0.18, color: [0.74, 0.66, 0.42]}
+
+# 9 positions: 9 positions x 3 instances = 27 rollouts.
+placement:
+  objects:
+    basket:
+      teach: {xy: [0.04, 0.0], yaw_deg: 0}
+      grid:
+        - {xy: [0.01, -0.03]}
+        - {xy: [0.04, -0.03]}
+        - {xy: [0.07, -0.03]}
+        - {xy: [0.01, 0.0]}
+        - {xy: [0.04, 0.0]}
+        - {xy: [0.07, 0.0]}
+        - {xy: [0.01, 0.03]}
+        - {xy: [0.04, 0.03]}
+        - {xy: [0.07, 0.03]}
+      valid_area: {x: [-0.01, 0.09], y: [-0.05, 0.05]}
+
+augmentation:
+  multiplier: 100
+  translation_m: {x: [-0.02, 0.02], y: [-0.02, 0.02]}
+  yaw_deg: [-8, 8]
+
+substeps:
+  - name: close_to_basket
+    arm: LR
+    object: basket
+    end_keyframe: 3
+    success:
+      type: all
+      of:
+        - {type: contact, object: basket, arm: L}
+        - {type: contact, object: basket, arm: R}
+  - name: lift_basket
+    arm: LR
+    object: basket
+    end_keyframe: 5
+    success:
+      type: all
+      of:
+        - {type: lifted, object: basket, min_height_m: 0.08}
+        - {type: contact, object: basket, arm: L}
+        - {type: contact, object: basket, arm: R}
+  - name: turn_basket_over
+    arm: LR
+    object: basket
+    end_keyframe: 8
+    success: {type: orientation, object: basket/rim, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 25}
+  - name: put_basket_down
+    arm: LR
+    object: basket
+    end_keyframe: 12
+    success:
+      type: all
+      of:
+        - {type: orientation, object: basket/rim, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 15}
+        - {type: not, of: {type: contact, object: basket, arm: L}}
+        - {type: not, of: {type: contact, object: basket, arm: R}}
+        - {type: in_region, object: basket/rim, ref: world, min: [-0.45, -0.65, 0.09], max: [0.45, 0.65, 0.14]}
+
+keyframes: {count: 12}
+
+# Keyposes of the teaching instance (wicker_basket 24 x 16 x 12 cm), in the basket's body frame:
+# squeeze at y = +-(W/2 + 1.6 cm) (the closed fingertips reach 2 cm past the TCP), z = H/2.
+teaching:
+  fps: 20
+  hold_s: 0.5
+  keyframes:
+    # 1 both hands level with the walls' middle, 6 cm out, fingers closed
+    - t: 1.5
+      L: {ref: basket, pos: [0, 0.14, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket, pos: [0, -0.14, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 2 fingertips 2 mm from the long walls
+    - t: 3.0
+      L: {ref: basket, pos: [0, 0.102, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket, pos: [0, -0.102, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 3 squeeze: fingertips 4 mm into each wall
+    - t: 4.0
+      L: {ref: basket, pos: [0, 0.096, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 4 lift 2 cm
+    - t: 5.2
+      L: {ref: basket, pos: [0, 0.096, 0.08], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.08], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 5 lift 11 cm: the basket's corners clear the table as it turns
+    - t: 6.6
+      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 6 turn the basket 60 deg about world y (wrists roll opposite ways)
+    - t: 8.0
+      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -60, grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 60, grip: closed}
+    # 7 turn 120 deg
+    - t: 9.4
+      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -120, grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 120, grip: closed}
+    # 8 turn 180 deg: mouth up
+    - t: 10.8
+      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+    # 9 lower
+    - t: 12.2
+      L: {ref: basket, pos: [0, 0.096, 0.08], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.08], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+    # 10 set it down (its floor 1 mm above the table)
+    - t: 13.4
+      L: {ref: basket, pos: [0, 0.096, 0.061], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket, pos: [0, -0.096, 0.061], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+    # 11 let go: both hands move out 4.4 cm
+    - t: 14.6
+      L: {ref: basket, pos: [0, 0.14, 0.061], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket, pos: [0, -0.14, 0.061], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+    # 12 retreat up
+    - t: 16.0
+      L: {ref: basket, pos: [0, 0.16, 0.2], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket, pos: [0, -0.16, 0.2], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+
+evaluation:
+  trials_per_combination: 5   # 5 per basket: 5 x 3 = 15 trials
+  seed: 0
+
+training:
+  seed: 0
+  profiles:
+    quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
+            eval_trials_per_combination: 1}
+    paper: {epochs: 1000, batch_size: 64, augmentation_multiplier: 100, num_points: 1024}
+
+schedule: {cron: "0 2 * * 0", timezone: UTC}

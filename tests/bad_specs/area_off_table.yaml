@@ -1,0 +1,159 @@
+# Bad spec for tests/test_spec.py: a valid area that leaves the table top.
+# A copy of task_specs/pour_water.yaml with this one mistake.
+name: pour_water
+description: >-
+  Right hand lifts the mug by its handle, left hand lifts the water bottle; the right hand holds
+  the mug beside the bottle, the left hand tilts the bottle 110 deg and pours, then both put their
+  objects down.
+workcell: ../../task_specs/workcell.yaml
+synchronous: false
+
+objects:
+  - name: water_bottle
+    kind: water_bottle
+    instances:
+      - {category: mineral_water, size_cm: [20, 6.5], mass_kg: 0.04, color: [0.72, 0.88, 0.98]}
+      - {category: sports_drink, size_cm: [21, 6.8], mass_kg: 0.05, color: [0.2, 0.5, 0.95],
+         params: {mouth_diameter_cm: 2.8}}
+      - {category: juice_bottle, size_cm: [18, 6.6], mass_kg: 0.06, color: [1.0, 0.6, 0.15],
+         params: {mouth_diameter_cm: 3.2}}
+      - {category: cola_bottle, size_cm: [22, 6.4], mass_kg: 0.05, color: [0.55, 0.1, 0.1]}
+      - {category: green_tea_bottle, size_cm: [19.5, 6.6], mass_kg: 0.05, color: [0.35, 0.7, 0.3]}
+      - {category: milk_tea_bottle, size_cm: [17, 7], mass_kg: 0.06, color: [0.85, 0.75, 0.6],
+         params: {mouth_diameter_cm: 3.0}}
+  - name: mug
+    kind: mug
+    instances:
+      - {category: ceramic_mug, size_cm: [9.5, 8.2], mass_kg: 0.32, color: [0.93, 0.9, 0.84]}
+      - {category: glass_mug, size_cm: [10, 7.8], mass_kg: 0.28, color: [0.7, 0.82, 0.86],
+         params: {handle_size_cm: 3.5}}
+      - {category: enamel_mug, size_cm: [8.5, 8.6], mass_kg: 0.2, color: [0.2, 0.35, 0.7]}
+
+# 3 positions per object (paper): 3 x 3 positions x 6 x 3 instances = 162 rollouts.
+placement:
+  objects:
+    water_bottle:
+      teach: {xy: [0.02, 0.16], yaw_deg: 0}
+      grid:
+        - {xy: [0.02, 0.16], yaw_deg: 0}
+        - {xy: [0.06, 0.17], yaw_deg: 0}
+        - {xy: [-0.02, 0.15], yaw_deg: 0}
+      valid_area: {x: [-0.04, 0.08], y: [0.12, 0.20]}
+    mug:
+      teach: {xy: [0.10, -0.12], yaw_deg: 180}
+      grid:
+        - {xy: [0.10, -0.12], yaw_deg: 180}
+        - {xy: [0.14, -0.12], yaw_deg: 180}
+        - {xy: [0.06, -0.11], yaw_deg: 180}
+      valid_area: {x: [0.04, 0.5], y: [-0.16, -0.08]}
+
+augmentation:
+  multiplier: 100
+  translation_m: {x: [-0.02, 0.02], y: [-0.02, 0.02]}
+  yaw_deg: [-10, 10]
+
+substeps:
+  - name: pick_mug
+    arm: R
+    object: mug
+    end_keyframe: 3
+    success:
+      type: all
+      of:
+        - {type: grasped, object: mug, arm: R}
+        - {type: lifted, object: mug, min_height_m: 0.04}
+  - name: pick_bottle
+    arm: L
+    object: water_bottle
+    end_keyframe: 6
+    success:
+      type: all
+      of:
+        - {type: grasped, object: water_bottle, arm: L}
+        - {type: lifted, object: water_bottle, min_height_m: 0.04}
+  - name: bring_mug_to_bottle
+    arm: R
+    object: mug
+    end_keyframe: 7
+    success:
+      type: all
+      of:
+        - {type: near, object: mug, to: water_bottle, max_distance_m: 0.19, axes: xy}
+        - {type: grasped, object: mug, arm: R}
+        - {type: lifted, object: mug, min_height_m: 0.03}
+  - name: pour_water
+    arm: L
+    object: water_bottle
+    end_keyframe: 9
+    success: {type: particles_in, object: water_bottle, container: mug, min_fraction: 0.6}
+  - name: put_down_bottle
+    arm: L
+    object: water_bottle
+    end_keyframe: 10
+    success:
+      type: all
+      of:
+        - {type: not, of: {type: grasped, object: water_bottle, arm: L}}
+        - {type: not, of: {type: lifted, object: water_bottle, min_height_m: 0.01}}
+        - {type: orientation, object: water_bottle, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 15}
+  - name: put_down_mug
+    arm: R
+    object: mug
+    end_keyframe: 11
+    success:
+      type: all
+      of:
+        - {type: not, of: {type: grasped, object: mug, arm: R}}
+        - {type: not, of: {type: lifted, object: mug, min_height_m: 0.01}}
+        - {type: orientation, object: mug, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 15}
+        - {type: particles_in, object: water_bottle, container: mug, min_fraction: 0.5}
+
+keyframes: {count: 11}
+
+# Keyposes of the teaching instances (mineral_water 20 x 6.5, ceramic_mug 9.5 x 8.2: handle bar
+# centre 7.5 cm out from the mug's axis at 5 cm height). The left hand grasps the bottle from the
+# camera side at 9 cm (below the shoulder), jaws across it (jaw -y leaves the wrist room to roll).
+# Pouring rolls the wrist 110 deg about the approach (world +x): the bottle's top goes toward -y,
+# over the mug, with the mouth 6 cm above the mug's rim and 1 cm short of the mug's axis; the mug
+# then stands 17 cm from the bottle's footprint, lifted 6 cm. Keyposes after the mug is picked are
+# given in the bottle's frame, so the meeting point follows the bottle.
+teaching:
+  fps: 20
+  hold_s: 0.6
+  keyframes:
+    # 1 R in front of the mug handle, 7 cm out
+    - {t: 1.5, R: {ref: mug/handle, pos: [0.07, 0, 0], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: open}}
+    # 2 R pinch the handle bar
+    - {t: 3.0, R: {ref: mug/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    # 3 R lift the mug 6 cm
+    - {t: 4.5, R: {ref: mug/handle, pos: [0, 0, 0.06], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    # 4 L in front of the bottle, 10 cm out
+    - {t: 6.5, L: {ref: water_bottle, pos: [-0.10, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    # 5 L grasp the bottle across its body
+    - {t: 8.0, L: {ref: water_bottle, pos: [0, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    # 6 L lift the bottle 6 cm
+    - {t: 9.5, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    # 7 R bring the mug beside the bottle (mug axis 17 cm toward -y, still 6 cm up)
+    - {t: 12.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.11], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    # 8 L raise the bottle and roll it 110 deg over the mug: pour
+    - {t: 14.5, L: {ref: water_bottle, pos: [0, -0.0566, 0.2526], approach: [1, 0, 0], jaw: [0, 0.342, -0.9397],
+                    grip: closed}}
+    # 9 L turn the bottle upright again
+    - {t: 17.0, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    # 10 L put the bottle down where it stood and let go
+    - {t: 18.8, L: {ref: water_bottle, pos: [0, 0, 0.093], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    # 11 R put the mug down where it was held and let go
+    - {t: 21.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.053], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+
+evaluation:
+  trials_per_combination: 2   # 2 per (bottle, mug) pair: 2 x 6 x 3 = 36 trials (paper)
+  seed: 0
+
+training:
+  seed: 0
+  profiles:
+    quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
+            eval_trials_per_combination: 1}
+    paper: {epochs: 500, batch_size: 64, augmentation_multiplier: 100, num_points: 1024}
+
+schedule: {cron: "0 2 * * 2", timezone: UTC}

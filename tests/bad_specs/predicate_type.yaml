@@ -1,0 +1,153 @@
+# Bad spec for tests/test_spec.py: a predicate type that does not exist.
+# A copy of task_specs/uncover_lid.yaml with this one mistake.
+name: uncover_lid
+description: >-
+  Both hands come down beside the lid's long sides, squeeze its skirt, lift it 12 cm, carry it
+  26 cm along +x and put it down beside the box.
+workcell: ../../task_specs/workcell.yaml
+synchronous: true
+
+objects:
+  - name: lidded_box
+    kind: lidded_box
+    instances:
+      - {category: shoe_box, size_cm: [24, 15, 10], mass_kg: 0.35, color: [0.85, 0.8, 0.7],
+         params: {lid_height_cm: 3.0, lid_mass_kg: 0.08}}
+      - {category: cookie_box, size_cm: [22, 16, 9], mass_kg: 0.3, color: [0.8, 0.25, 0.25],
+         params: {lid_height_cm: 2.5, lid_mass_kg: 0.07}}
+      - {category: gift_box, size_cm: [20, 14, 10], mass_kg: 0.28, color: [0.3, 0.55, 0.8],
+         params: {lid_height_cm: 3.5, lid_mass_kg: 0.07}}
+      - {category: tea_gift_box, size_cm: [26, 17, 9], mass_kg: 0.4, color: [0.3, 0.5, 0.3],
+         params: {lid_height_cm: 3.0, lid_mass_kg: 0.1}}
+      - {category: storage_box, size_cm: [25, 18, 12], mass_kg: 0.45, color: [0.6, 0.6, 0.63],
+         params: {lid_height_cm: 4.0, lid_mass_kg: 0.12}}
+    held_out: [storage_box]
+
+# 9 positions (paper): 9 positions x 5 instances = 45 rollouts.
+placement:
+  objects:
+    lidded_box:
+      teach: {xy: [-0.06, 0.0], yaw_deg: 0}
+      grid:
+        - {xy: [-0.09, -0.03]}
+        - {xy: [-0.06, -0.03]}
+        - {xy: [-0.03, -0.03]}
+        - {xy: [-0.09, 0.0]}
+        - {xy: [-0.06, 0.0]}
+        - {xy: [-0.03, 0.0]}
+        - {xy: [-0.09, 0.03]}
+        - {xy: [-0.06, 0.03]}
+        - {xy: [-0.03, 0.03]}
+      valid_area: {x: [-0.11, -0.01], y: [-0.05, 0.05]}
+
+augmentation:
+  multiplier: 100
+  translation_m: {x: [-0.02, 0.02], y: [-0.02, 0.02]}
+  yaw_deg: [-8, 8]
+
+substeps:
+  - name: close_to_lid
+    arm: LR
+    object: lidded_box
+    end_keyframe: 3
+    success:
+      type: all
+      of:
+        - {type: contact, object: lidded_box/lid, arm: L}
+        - {type: contact, object: lidded_box/lid, arm: R}
+  - name: lift_lid
+    arm: LR
+    object: lidded_box
+    end_keyframe: 6
+    success:
+      type: all
+      of:
+        - {type: raised, object: lidded_box/lid, min_height_m: 0.08}
+        - {type: still, object: lidded_box, max_translation_m: 0.02, max_rotation_deg: 5}
+        - {type: contact, object: lidded_box/lid, arm: L}
+        - {type: contact, object: lidded_box/lid, arm: R}
+  - name: put_lid_aside
+    arm: LR
+    object: lidded_box
+    end_keyframe: 12
+    success:
+      type: all
+      of:
+        - {type: in_region, object: lidded_box/lid, ref: lidded_box, min: [0.18, -0.07, 0.0], max: [0.4, 0.07, 0.04]}
+        - {type: orientation, object: lidded_box/lid, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 15}
+        - {type: not, of: {type: contact, object: lidded_box/lid, arm: L}}
+        - {type: not, of: {type: contact, object: lidded_box/lid, arm: R}}
+        - {type: still, object: lidded_box, max_translation_m: 0.03, max_rotation_deg: 8}
+
+keyframes: {count: 12}
+
+# Keyposes of the teaching instance (shoe_box 24 x 15 x 10 cm, lid 3 cm: the lid frame is 8.5 cm
+# up). TCP 9 mm above the lid frame puts the fingertips 4 mm above the skirt's lower edge; y =
+# +-(W/2 + 10 mm) squeezes. Set down: the lid frame ends 1.8 cm above the table, 6.7 cm lower than
+# it started, 26 cm along +x.
+teaching:
+  fps: 20
+  hold_s: 0.5
+  keyframes:
+    # 1 both hands above the long sides, fingers closed
+    - t: 1.5
+      L: {ref: lidded_box/lid, pos: [0, 0.115, 0.08], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.115, 0.08], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 2 down beside the skirt, 3 cm out
+    - t: 3.0
+      L: {ref: lidded_box/lid, pos: [0, 0.115, 0.009], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.115, 0.009], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 3 squeeze the lower part of the skirt from both sides
+    - t: 4.2
+      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.009], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.009], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 4 break it loose: up 1 cm
+    - t: 5.4
+      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.019], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.019], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 5 lift
+    - t: 6.6
+      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.06], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.06], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 6 lift clear of the box: 12 cm up
+    - t: 8.0
+      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 7 carry toward +x
+    - t: 9.6
+      L: {ref: lidded_box/lid, pos: [0.10, 0.085, 0.13], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.10, -0.085, 0.13], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 8 above the place beside the box
+    - t: 11.2
+      L: {ref: lidded_box/lid, pos: [0.26, 0.085, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.26, -0.085, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 9 lower to 1 cm above the table
+    - t: 12.8
+      L: {ref: lidded_box/lid, pos: [0.26, 0.085, -0.048], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.26, -0.085, -0.048], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 10 set it down
+    - t: 14.0
+      L: {ref: lidded_box/lid, pos: [0.26, 0.085, -0.058], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.26, -0.085, -0.058], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 11 let go: both hands move out 3 cm
+    - t: 15.2
+      L: {ref: lidded_box/lid, pos: [0.26, 0.115, -0.058], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.26, -0.115, -0.058], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 12 retreat upward
+    - t: 16.6
+      L: {ref: lidded_box/lid, pos: [0.26, 0.115, 0.04], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/lid, pos: [0.26, -0.115, 0.04], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+
+evaluation:
+  trials_per_combination: 5   # 5 per box: 5 x 5 = 25 trials (paper)
+  ood_trial_multiplier: 4     # the held-out box, quadrupled
+  seed: 0
+
+training:
+  seed: 0
+  profiles:
+    quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
+            eval_trials_per_combination: 1}
+    paper: {epochs: 1000, batch_size: 64, augmentation_multiplier: 100, num_points: 1024}
+
+schedule: {cron: "0 2 * * 4", timezone: UTC}
