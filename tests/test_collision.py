@@ -9,6 +9,7 @@ import pytest
 
 from yoto_pipeline.motion import (CollisionChecker, HeldObject, JointLimits, arm_solvers, down_pose,
                                   plan_joint_trajectory)
+from yoto_pipeline.motion.planner import JointPathPlanner, PlanQuery
 from yoto_pipeline.spec import load_task
 from yoto_pipeline.world.scene import build_scene
 
@@ -122,3 +123,39 @@ def test_a_held_object_travels_with_the_gripper(scene, checker, solvers):
     assert not any(c.geom2 == "block/geom" for c in checker.check({"L": qL, "R": qR}, np.array(data.qpos)))
     # the holding gripper around its own block is intended
     assert not any(c.arm == "L" for c in checker.check({"L": qL}, np.array(data.qpos), held=held))
+
+
+def test_arriving_contact_counts_only_when_it_lasts_to_the_end(scene, checker, solvers):
+    limits = JointLimits.from_workcell(scene.task.workcell)
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    q_above = _q(solvers, "L", down_pose(block + [0.03, 0, 0.15], 0.0))
+    q_press = _q(solvers, "L", down_pose(block + [0.03, 0, 0.03], 0.0), q_above)   # a finger ends in the block
+    into = {"L": plan_joint_trajectory(q_above, q_press, limits)}
+    assert checker.check_trajectory(into, {"R": scene.home_q["R"]})
+    assert checker.check_trajectory(into, {"R": scene.home_q["R"]}, arriving={"L": {"block"}}) == []
+    # through the block and out again: the contact does not last to the end
+    q_a = _q(solvers, "L", down_pose(block + [-0.1, 0, 0.035], 0.0), q_above)
+    q_b = _q(solvers, "L", down_pose(block + [0.1, 0, 0.035], 0.0), q_a)
+    through = {"L": plan_joint_trajectory(q_a, q_b, limits)}
+    cols = checker.check_trajectory(through, {"R": scene.home_q["R"]}, arriving={"L": {"block"}})
+    assert any(c.geom2 == "block/geom" for c in cols)
+
+
+def test_planner_finds_a_path_around_an_object(scene, checker, solvers):
+    limits = JointLimits.from_workcell(scene.task.workcell)
+    can = np.array([*scene.poses["can"].xy, 0.0])
+    qa = _q(solvers, "R", down_pose(can + [-0.1, 0, 0.06], 0.0))
+    qb = _q(solvers, "R", down_pose(can + [0.1, 0, 0.06], 0.0), qa)
+    direct = {"R": plan_joint_trajectory(qa, qb, limits)}
+    assert any(c.geom2 == "can/geom" for c in checker.check_trajectory(direct, {"L": scene.home_q["L"]}))
+    planner = JointPathPlanner(checker, limits)
+    query = PlanQuery(("R",), qa, qb, {"L": scene.home_q["L"]}, None, {}, {})
+    path = planner.plan(query, np.random.default_rng(0))
+    assert path is not None and len(path) >= 3
+    assert np.allclose(path[0], qa) and np.allclose(path[-1], qb)
+    for a, b in zip(path[:-1], path[1:]):
+        seg = {"R": plan_joint_trajectory(a, b, limits)}
+        assert checker.check_trajectory(seg, {"L": scene.home_q["L"]}) == []
+    # the same query, the same path
+    again = planner.plan(query, np.random.default_rng(0))
+    assert len(again) == len(path) and all(np.allclose(x, y) for x, y in zip(again, path))

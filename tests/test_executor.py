@@ -250,3 +250,63 @@ def test_all_instance_combinations(task):
     summary = run_oracle_all_instances(task, tracker_factory=MiniTracker)
     assert len(summary.results) == 1 and summary.all_passed
     assert summary.average_length == 2.0 and summary.success_rate == 1.0
+
+
+def test_a_held_object_moves_in_a_straight_line_with_a_constant_jaw_turn(scene):
+    """Lifts with a closed gripper are straight TCP lines; the jaw half-turn chosen for a grasp is
+    kept until the release (turning it would turn the object)."""
+    tcp_log: list[np.ndarray] = []
+    ex = BimanualExecutor(scene)
+    kfs = teaching_keyframes(scene)
+    data = scene.make_data()
+    first = ex.run(kfs[:2], data)
+    start = data.site("L/tcp").xpos.copy()
+    result = ex.run(kfs[2:3], data, on_frame=lambda s, d: tcp_log.append(d.site("L/tcp").xpos.copy()),
+                    frame_every=5, holding=first.final_holding, flips=first.final_flips)
+    r = result.keyframes[0]
+    assert r.method == "linear" and result.completed
+    goal = r.targets["L"][:3, 3]
+    axis = (goal - start) / np.linalg.norm(goal - start)
+    off_line = [np.linalg.norm((p - start) - np.dot(p - start, axis) * axis) for p in tcp_log]
+    assert max(off_line) < 2e-3, f"TCP left the straight line by {max(off_line) * 1e3:.1f} mm"
+    assert first.final_flips["L"] == r.jaw_flipped["L"] == first.keyframes[1].jaw_flipped["L"]
+    assert data.body("block").xpos[2] > 0.1
+
+
+def test_an_open_gripper_backs_off_an_object_it_touches(scene):
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    kfs = [  # one fingertip presses 5 mm into the block top, then the arm goes elsewhere
+        BimanualKeyframe(0, {"L": ArmTarget(down_pose(block + [0.04, 0, 0.065], 0.0), "open", "block", "block")}),
+        BimanualKeyframe(1, {"L": ArmTarget(down_pose(block + [0.15, 0.05, 0.2], 0.0), "open")}),
+    ]
+    data = scene.make_data()
+    result = BimanualExecutor(scene).run(kfs, data)
+    assert result.completed, result.summary()
+    assert not result.keyframes[0].planned_collisions   # pressing the object of the keypose is intended
+    assert result.keyframes[1].method.startswith("retreat+")
+    assert result.keyframes[1].segments >= 2
+    assert np.linalg.norm(data.body("block").xpos[:2] - block[:2]) < 5e-3, "the block was dragged along"
+
+
+TASK_FILES = sorted((Path(__file__).parents[1] / "task_specs").glob("*.yaml"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in TASK_FILES if p.name != "workcell.yaml"], ids=lambda p: p.stem)
+def test_oracle_passes_every_substep_for_every_instance(path):
+    """The oracle check of the issue: each task's teaching keyposes, executed by the robots at the
+    nominal placement, pass every substep for every instance combination (world/predicates.py)."""
+    from yoto_pipeline.oracle import OracleError
+    from yoto_pipeline.world.objects import ObjectBuildError
+    from yoto_pipeline.world.scene import SceneBuildError
+    task = load_task(path)
+    try:
+        build_scene(task)
+    except (ObjectBuildError, SceneBuildError, ImportError) as exc:
+        pytest.skip(f"{path.name}: objects not buildable yet: {exc}")
+    try:
+        summary = run_oracle_all_instances(task)
+    except OracleError as exc:
+        pytest.skip(str(exc))
+    failed = [r.summary() for r in summary.results if not r.success]
+    assert not failed, "\n".join(failed)

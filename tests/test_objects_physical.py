@@ -184,14 +184,14 @@ def tilt_deg(data, body: str) -> float:
 
 # --------------------------------------------------------------------------- structure
 
-CASES = [("unscrew", "bottle"), ("pour", "bottle"), ("pour", "mug"), ("box", "box")]
+CASES = [("unscrew", "bottle"), ("pour", "bottle"), ("box", "box")]
 
 
 def _instances(task, obj):
     return [i.category for i in task.spec.object(obj).instances]
 
 
-@pytest.mark.parametrize("fixture,obj", [c for c in CASES if c[1] != "mug"])
+@pytest.mark.parametrize("fixture,obj", CASES)
 def test_frames_joints_and_bodies_exist(fixture, obj):
     task = _task(fixture)
     kind = task.spec.object(obj).kind
@@ -231,7 +231,8 @@ def test_capped_bottle_layout(unscrew_task):
         assert turn.armature[0] >= 0.01
         # the pads can out-torque the hinge friction: frictionloss below 2 mu F r
         cap_r = params["cap_diameter_cm"] / 200
-        capacity = 2 * scene.task.workcell.physics.contact_friction[0] * 30.0 * cap_r
+        squeeze = scene.task.workcell.robot.gripper.squeeze_force_n
+        capacity = 2 * scene.task.workcell.physics.contact_friction[0] * squeeze * cap_r
         assert 0 < turn.frictionloss[0] < 0.25 * capacity
         thread = m.equality("bottle/thread")
         np.testing.assert_allclose(thread.data[1], params["thread_pitch_m"] / (2 * np.pi))
@@ -500,6 +501,28 @@ def test_cap_unscrews_comes_free_and_is_put_down(unscrew_task):
     assert len(log) == 5  # 5 x ~118 deg crosses 1.5 turns
 
 
+def test_cap_stays_on_a_carried_and_tilted_bottle(unscrew_task):
+    """Held by the bottle, lifted, swung and turned upside down: the threaded cap does not move."""
+    scene = build_scene(unscrew_task)
+    grip = Gripper(scene)
+    m, d = grip.model, grip.data
+    bx, by = unscrew_task.spec.placement.objects["bottle"].teach.xy
+    grasp = np.array([bx, by, 0.09])
+    grip.place(grasp - [0.08, 0, 0], tcp_rotation([1, 0, 0], [0, 1, 0]))
+    grip.step(100)
+    grip.move(pos=grasp, duration=0.6)
+    grip.squeeze()
+    rest = np.linalg.inv(state.frame_pose(m, d, "bottle")) @ state.frame_pose(m, d, "bottle/cap")
+    grip.move(pos=grasp + [-0.1, -0.1, 0.15], duration=1.0)
+    grip.rotate_about(grip.pose()[0], [1, 0, 0], math.radians(180), 2.0)
+    grip.step(200)
+    now = np.linalg.inv(state.frame_pose(m, d, "bottle")) @ state.frame_pose(m, d, "bottle/cap")
+    assert tilt_deg(d, "bottle") > 170  # upside down, still held
+    assert np.linalg.norm(now[:3, 3] - rest[:3, 3]) < 3e-4
+    assert abs(grip.joint("bottle/cap_turn")) < math.radians(0.5) and not grip.fired
+    assert_no_warnings(d)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("category,twist", [("soda_bottle", 90.0), ("soda_bottle", 170.0), ("narrow_bottle", 150.0)])
 def test_cap_unscrews_other_twists_and_sizes(unscrew_task, category, twist):
@@ -511,18 +534,21 @@ def test_cap_unscrews_other_twists_and_sizes(unscrew_task, category, twist):
 # --------------------------------------------------------------------------- pouring
 
 TILT_DEG = 110.0
+MUG_BEYOND_MOUTH = 0.045
 
 
 def _pour(task, category: str):
     """Grip the bottle from the side at half height, lift it 15 cm, shake it along the table,
     carry it over the mug and tilt it 110 deg over 3 s about the gripper's approach axis, with the
-    mouth ending 8 cm above the mug's rim. The mug stands where the stream lands."""
+    mouth ending 8 cm above the mug's rim. The mug stands where the stream lands: its centre
+    MUG_BEYOND_MOUTH past the mouth's final position along the pour (the stream leaves the mouth
+    with some speed; with the mug under the mouth 4-7 of 40 particles land beyond its rim)."""
     inst = next(i for i in task.spec.object("bottle").instances if i.category == category)
     h = inst.size_cm[0] / 100
     bx, by = task.spec.placement.objects["bottle"].teach.xy
     px = 0.0  # pour above x = 0
     reach = 0.5 * h * math.sin(math.radians(TILT_DEG))
-    mug_xy = (px, by - reach - 0.035)
+    mug_xy = (px, by - reach - MUG_BEYOND_MOUTH)
     scene = build_scene(task, instances={"bottle": category}, poses={"mug": Pose2D(xy=mug_xy)})
     grip = Gripper(scene)
     m, d = grip.model, grip.data
@@ -575,8 +601,9 @@ def test_water_stays_in_bottle_and_pours_into_mug(pour_task):
 
 
 @pytest.mark.slow
-def test_small_bottle_pours_into_mug(pour_task):
-    _check_pour(_pour(pour_task, "small_bottle"))
+@pytest.mark.parametrize("category", ["big_bottle", "small_bottle"])
+def test_other_bottles_pour_into_mug(pour_task, category):
+    _check_pour(_pour(pour_task, category))
 
 
 # --------------------------------------------------------------------------- flaps
@@ -641,11 +668,14 @@ def test_flap_spring_torque_curve(box_task):
     assert net_torque(np.radians([140.0]), spring, beta, 0.01)[0] == pytest.approx(0, abs=1e-9)
 
 
-def _flick(task, category, flap, target_deg, seconds_per_deg=0.004):
-    """The closed gripper, tilted 45 deg toward the hinge, reaches through the gap until a fingertip
-    corner is 2 mm under the flap's free edge, swings about the hinge to target_deg, backs off
-    toward the box's middle and leaves; returns the flap's largest and final angles (deg) and the
-    final angles of the other flaps."""
+def _flick(task, category, flap, target_deg, seconds=3.0, push=0.002, below=0.015):
+    """The closed gripper, pointing down with its jaw along the flap's inward direction, dips its
+    fingertips `below` under the flap's free edge in the gap, then follows the edge's arc about the
+    hinge up to target_deg with its hinge-side finger face `push` past the edge: friction on the
+    edge carries the flap up (a purely horizontal slide at constant height friction-locks: the
+    contact force is horizontal and mu = 1 holds the edge down). push must stay below the board's
+    thickness (at 5 mm the box-box contact flips to the plate's face). Then it rises away. Returns the
+    flap's largest and final angles (deg) and the final angles of the other flaps."""
     scene = build_scene(task, instances={"box": category})
     grip = Gripper(scene, opening=0.0)
     m, d = grip.model, grip.data
@@ -653,33 +683,29 @@ def _flick(task, category, flap, target_deg, seconds_per_deg=0.004):
         _set_flaps(m, d, {f: OPEN_LIMIT_DEG - 1 for f in ("flap_long_a", "flap_long_b")})
     body = d.body(f"box/{flap}")
     hinge, Rf = body.xpos.copy(), body.xmat.reshape(3, 3).copy()
-    axis, inward, up = Rf[:, 0], Rf[:, 1], Rf[:, 2]
-    plate = m.geom(f"box/{flap}_plate")
-    length, thick = 2 * plate.size[1], 2 * plate.size[2]
-    phi = math.radians(45)
-    approach = -math.sin(phi) * inward - math.cos(phi) * up
-    R = tcp_rotation(approach, axis)
-    toward_hinge = -math.cos(phi) * inward + math.sin(phi) * up  # fingertip face, to its upper corner
-    half_width, depth = grip.g.finger_width_m / 2, grip.g.tcp_depth_m
+    inward, up = Rf[:, 1], Rf[:, 2]
+    length = 2 * m.geom(f"box/{flap}_plate").size[1]
+    R = tcp_rotation([0, 0, -1], inward)
+    half = 0.013  # the closed fingers reach 13 mm either side of the TCP along the jaw
 
-    def tcp_for(corner):
-        return corner - half_width * toward_hinge - depth * approach
+    def tcp_at(theta, clear=0.0):
+        edge = hinge + length * (math.cos(theta) * inward + math.sin(theta) * up)
+        return edge + (half - push + clear) * inward + np.array([0.0, 0.0, grip.g.tcp_depth_m - below])
 
-    under = hinge + (length - 0.002) * inward - (thick + 0.004) * up
-    beyond = hinge + (length + 0.004) * inward - (thick + 0.004) * up
-    grip.place(tcp_for(beyond) + [0, 0, 0.08], R)
+    grip.place(tcp_at(0.0, 0.01) + [0, 0, 0.1], R)
     grip.step(100)
-    grip.move(pos=tcp_for(beyond), duration=0.6)
-    grip.move(pos=tcp_for(under), duration=0.3)
+    grip.move(pos=tcp_at(0.0, 0.01), duration=0.8)
+    grip.move(pos=tcp_at(0.0), duration=0.4)
     peak = [0.0]
 
     def watch():
         peak[0] = max(peak[0], state.joint_value(m, d, f"box/{flap}"))
 
-    grip.rotate_about(hinge, axis, math.radians(target_deg), seconds_per_deg * target_deg + 0.5, hook=watch)
-    inward_now = Rotation.from_rotvec(axis * math.radians(target_deg)).as_matrix() @ inward
-    grip.move(pos=grip.pose()[0] + 0.04 * inward_now, duration=0.3, hook=watch)
-    grip.move(pos=grip.pose()[0] + [0, 0, 0.1], duration=0.4)
+    n = grip._n(seconds)
+    for i in range(1, n + 1):
+        grip._set(tcp_at(math.radians(target_deg) * (0.5 - 0.5 * math.cos(math.pi * i / n))), R)
+        grip.step(1, watch)
+    grip.move(pos=grip.pose()[0] + [0, 0, 0.08], duration=0.5)
     grip.step(int(1.5 / m.opt.timestep))
     assert_no_warnings(d)
     others = {f: state.joint_value(m, d, f"box/{f}") for f in FLAPS if f != flap}
@@ -698,8 +724,8 @@ def test_gripper_flicks_long_flap_back_and_open(box_task):
 @pytest.mark.slow
 @pytest.mark.parametrize("flap", FLAPS)
 def test_gripper_flicks_every_flap(box_task, flap):
-    for category, speed in (("parcel_box", 0.004), ("small_box", 0.01)):
-        peak, final, _ = _flick(box_task, category, flap, 80.0, speed)
+    for category in ("parcel_box", "small_box"):
+        peak, final, _ = _flick(box_task, category, flap, 80.0)
         assert 70.0 < peak < 95.0 and abs(final) < 1.0, (category, flap)
-        peak, final, _ = _flick(box_task, category, flap, 165.0, speed)
+        peak, final, _ = _flick(box_task, category, flap, 160.0, push=0.0, below=0.02)
         assert peak > 150.0 and final > OPEN_LIMIT_DEG - 3, (category, flap)

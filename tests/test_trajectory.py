@@ -108,3 +108,44 @@ def test_path_samples_bound_the_joint_step(limits):
     times, Q = traj.path_samples(0.01)
     assert times[0] == 0 and times[-1] == pytest.approx(traj.duration)
     assert np.abs(np.diff(Q, axis=0)).max() <= 0.01 + 1e-12
+
+
+# ------------------------------------------------------------------------------ straight TCP lines
+
+def test_linear_move_keeps_the_tcp_on_the_segment_within_the_joint_limits(cell, limits):
+    from yoto_pipeline.motion import arm_solvers, down_pose, plan_linear
+    ik = arm_solvers(cell)["L"]
+    T0 = down_pose([0.0, 0.15, 0.05])
+    q0 = ik.solve(T0).q
+    T1 = down_pose([0.08, 0.1, 0.2], np.radians(40))
+    traj = plan_linear({"L": (ik, T0, T1, q0)}, limits)["L"]
+    times, Q, V = traj.sample(DT)
+    assert np.allclose(traj.at(0.0)[0], q0) and np.allclose(ik.fk(Q[-1]), T1, atol=1e-4)
+    p0, p1 = T0[:3, 3], T1[:3, 3]
+    axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+    worst = 0.0
+    for q in Q[::10]:
+        p = ik.fk(q)[:3, 3] - p0
+        worst = max(worst, float(np.linalg.norm(p - np.dot(p, axis) * axis)))
+    assert worst < 1e-3, f"the TCP left the line by {worst * 1e3:.2f} mm"
+    assert (np.abs(V) <= limits.velocity * 1.02).all()
+    assert np.abs(V[-1]).max() < 1e-6
+
+
+def test_two_arms_holding_one_object_keep_their_relative_pose(cell, limits):
+    from yoto_pipeline.motion import arm_solvers, down_pose, plan_linear
+    S = arm_solvers(cell)
+    TL0, TR0 = down_pose([0.0, 0.08, 0.1], 0.0), down_pose([0.0, -0.08, 0.1], np.pi)
+    lift = np.eye(4)
+    lift[:3, 3] = [0.05, 0.0, 0.12]
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    lift[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]  # turn the held object 20 deg about z while lifting
+    TL1, TR1 = lift @ TL0, lift @ TR0
+    plans = plan_linear({"L": (S["L"], TL0, TL1, S["L"].solve(TL0).q), "R": (S["R"], TR0, TR1, S["R"].solve(TR0).q)},
+                        limits, coupled=("L", "R"))
+    assert plans["L"].duration == plans["R"].duration
+    rel0 = np.linalg.inv(TL0) @ TR0
+    for t in np.linspace(0, plans["L"].duration, 9):
+        TL = S["L"].fk(plans["L"].at(t)[0])
+        TR = S["R"].fk(plans["R"].at(t)[0])
+        assert np.allclose(np.linalg.inv(TL) @ TR, rel0, atol=2e-3)

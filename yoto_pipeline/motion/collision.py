@@ -43,12 +43,14 @@ class Collision:
 
 @dataclass(frozen=True)
 class HeldObject:
-    """An object an arm holds, with its body pose in the TCP frame at the time of the check.
-    rigid: the gripper holds the object's free root body, so the object follows the TCP; False
-    for a part of a mechanism (a drawer's handle), which the scratch state cannot follow."""
+    """An object an arm holds, with the pose of the body it carries in the TCP frame.
+    rigid: the fingers hold a free body (the object's root, or a loose part such as a lid), which
+    follows the TCP; False for a part of a mechanism (a drawer's handle), which the scratch state
+    cannot follow."""
     object: str
-    T_tcp_object: np.ndarray
+    T_tcp_object: np.ndarray      # pose of the carried body in the TCP frame
     rigid: bool = True
+    body: int = -1                # the carried (free, root) body; -1: the object's root body
 
 
 class CollisionChecker:
@@ -106,6 +108,14 @@ class CollisionChecker:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{o}/free")
             if jid >= 0 and m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_FREE:
                 self.free_qpos_adr[o] = int(m.jnt_qposadr[jid])
+        # every free root body of an object (its root, loose parts such as a lid, particles)
+        self.free_body_qpos: dict[int, int] = {}
+        for j in range(m.njnt):
+            b = int(m.jnt_bodyid[j])
+            name = self.body_names[b]
+            if (m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE and m.body_parentid[b] == 0
+                    and any(name == o or name.startswith(f"{o}/") for o in objects)):
+                self.free_body_qpos[b] = int(m.jnt_qposadr[j])
         self.arm_qpos_adr = scene.arm_qpos_adr
         self.tcp_site = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{a}/tcp") for a in ARMS}
 
@@ -118,20 +128,22 @@ class CollisionChecker:
 
     def held_from_state(self, data: mujoco.MjData, holding: dict[str, str | None],
                         bodies: dict[str, set[int]] | None = None) -> dict[str, HeldObject]:
-        """HeldObject records for the objects each arm holds, from a live state. bodies: per arm,
-        the bodies its pads grip (pad_bodies); a grip on anything but a free object's root body
-        is a grip on a mechanism."""
+        """HeldObject records for the objects each arm holds, from a live state. The carried body
+        is the one the arm's fingers touch now (else `bodies`, those they touched when closing,
+        else the object's root): a free root body rides along rigidly; anything else is part of a
+        mechanism."""
         out = {}
         for arm, obj in holding.items():
             if obj is None:
                 continue
-            body = data.body(obj)
-            T_obj = np.eye(4)
-            T_obj[:3, :3] = np.asarray(body.xmat).reshape(3, 3)
-            T_obj[:3, 3] = body.xpos
-            gripped = (bodies or {}).get(arm)
-            rigid = obj in self.free_qpos_adr and (not gripped or gripped == {int(body.id)})
-            out[arm] = HeldObject(obj, np.linalg.inv(self.tcp_pose(data, arm)) @ T_obj, rigid)
+            gripped = self.pad_bodies(data, arm) or set((bodies or {}).get(arm, ())) or {int(data.body(obj).id)}
+            roots = {int(self.model.body_rootid[b]) for b in gripped}
+            rigid = all(b in roots and b in self.free_body_qpos for b in gripped)
+            body = min(roots) if rigid else int(data.body(obj).id)
+            T_body = np.eye(4)
+            T_body[:3, :3] = np.asarray(data.xmat[body]).reshape(3, 3)
+            T_body[:3, 3] = data.xpos[body]
+            out[arm] = HeldObject(obj, np.linalg.inv(self.tcp_pose(data, arm)) @ T_body, rigid, body)
         return out
 
     def pad_bodies(self, data: mujoco.MjData, arm: str) -> set[int]:
@@ -154,7 +166,8 @@ class CollisionChecker:
         if held:
             moved = False
             for arm, h in held.items():
-                adr = self.free_qpos_adr.get(h.object)
+                body = h.body if h.body >= 0 else int(m.body(h.object).id)
+                adr = self.free_body_qpos.get(body)
                 if adr is None or not h.rigid:
                     continue  # mechanisms and fixed-base objects stay where they are
                 T = self.tcp_pose(d, arm) @ h.T_tcp_object

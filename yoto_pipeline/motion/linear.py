@@ -8,9 +8,9 @@ between its start and end values) while the object moves.
 """
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, Slerp
 
 from .ik import ArmIK
 from .trajectory import JointLimits, JointTrajectory, plan_joint_trajectory
@@ -20,19 +20,40 @@ ROTATION_STEP_RAD = np.radians(3.0)
 MAX_JOINT_JUMP_RAD = 0.3   # a larger change between neighbouring waypoints: a singularity or a branch switch
 
 
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, float).reshape(-1))
+    return q  # w, x, y, z
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, q)
+    return R.reshape(3, 3)
+
+
 class PoseInterpolator:
     """T(s) = (lerp of the positions, slerp of the rotations), s in [0, 1]."""
 
     def __init__(self, T0: np.ndarray, T1: np.ndarray):
-        self.p0, self.p1 = np.asarray(T0)[:3, 3].copy(), np.asarray(T1)[:3, 3].copy()
-        self.slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([np.asarray(T0)[:3, :3], np.asarray(T1)[:3, :3]])))
-        self.angle = float((Rotation.from_matrix(np.asarray(T0)[:3, :3]).inv()
-                            * Rotation.from_matrix(np.asarray(T1)[:3, :3])).magnitude())
+        T0, T1 = np.asarray(T0, float), np.asarray(T1, float)
+        self.p0, self.p1 = T0[:3, 3].copy(), T1[:3, 3].copy()
+        self.q0, q1 = _quat(T0[:3, :3]), _quat(T1[:3, :3])
+        if np.dot(self.q0, q1) < 0:
+            q1 = -q1  # the short way round
+        self.q1 = q1
+        self.angle = float(2.0 * np.arccos(np.clip(abs(np.dot(self.q0, self.q1)), -1.0, 1.0)))
         self.length = float(np.linalg.norm(self.p1 - self.p0))
 
     def __call__(self, s: float) -> np.ndarray:
+        half = 0.5 * self.angle
+        if half < 1e-9:
+            q = self.q0
+        else:
+            q = (np.sin((1 - s) * half) * self.q0 + np.sin(s * half) * self.q1) / np.sin(half)
+            q = q / np.linalg.norm(q)
         T = np.eye(4)
-        T[:3, :3] = self.slerp([s]).as_matrix()[0]
+        T[:3, :3] = _quat_matrix(q)
         T[:3, 3] = (1 - s) * self.p0 + s * self.p1
         return T
 
@@ -40,12 +61,14 @@ class PoseInterpolator:
 class CartesianTrajectory:
     """q(t) = spline(s(t)) with s(t) a 1-DoF ruckig profile; same interface as JointTrajectory."""
 
-    def __init__(self, s_knots: np.ndarray, Q: np.ndarray, s_profile: JointTrajectory, limits: JointLimits):
+    def __init__(self, s_knots: np.ndarray, Q: np.ndarray, s_profile: JointTrajectory, limits: JointLimits,
+                 _splines: tuple | None = None):
         self.s_knots = np.asarray(s_knots, float)
         self.Q = np.asarray(Q, float)
-        self.spline = CubicSpline(self.s_knots, self.Q, axis=0)
-        self.d1 = self.spline.derivative(1)
-        self.d2 = self.spline.derivative(2)
+        if _splines is None:
+            spline = CubicSpline(self.s_knots, self.Q, axis=0)
+            _splines = (spline, spline.derivative(1), spline.derivative(2))
+        self.spline, self.d1, self.d2 = _splines
         self.s_profile = s_profile
         self.limits = limits
         self.q_start = self.Q[0].copy()
@@ -56,10 +79,11 @@ class CartesianTrajectory:
         return self.s_profile.duration
 
     def scaled_to(self, duration: float) -> "CartesianTrajectory":
-        return CartesianTrajectory(self.s_knots, self.Q, self.s_profile.scaled_to(duration), self.limits)
+        return CartesianTrajectory(self.s_knots, self.Q, self.s_profile.scaled_to(duration), self.limits,
+                                   (self.spline, self.d1, self.d2))
 
     def with_profile(self, s_profile: JointTrajectory) -> "CartesianTrajectory":
-        return CartesianTrajectory(self.s_knots, self.Q, s_profile, self.limits)
+        return CartesianTrajectory(self.s_knots, self.Q, s_profile, self.limits, (self.spline, self.d1, self.d2))
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sv, sd, sa = self.s_profile.at(t)
@@ -76,10 +100,11 @@ class CartesianTrajectory:
     def sample(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = max(1, int(np.ceil(self.duration / dt - 1e-9)))
         times = np.minimum(np.arange(1, n + 1) * dt, self.duration)
-        Q = np.empty((n, self.Q.shape[1]))
-        V = np.empty_like(Q)
-        for i, t in enumerate(times):
-            Q[i], V[i], _ = self.at(float(t))
+        prof = np.array([[v[0] for v in self.s_profile.at(float(t))[:2]] for t in times])
+        s, sd = np.clip(prof[:, 0], 0.0, 1.0), prof[:, 1]
+        Q = np.clip(self.spline(s), self.limits.lower, self.limits.upper)
+        Q[s >= 1.0] = self.q_goal
+        V = self.d1(s) * sd[:, None]
         return times, Q, V
 
     def path_sample_count(self, max_joint_step_rad: float) -> int:

@@ -10,11 +10,22 @@ opens, up to 269 deg where the flap hangs flush against the box's outer wall. Be
 flaps' free edges lies a gap of W - 2 long_flap, and between the short flaps' free edges
 L - 2 short_flap, through which a gripper reaches below a free edge and flicks the flap up.
 
+Flicking: closed fingers pointing down, dipped 1-2 cm below the free edge in the gap, pressed
+against the edge by under a board thickness and moved along the edge's arc about the hinge lift
+the flap by friction (tests/test_objects_physical.py::_flick). A slide toward the hinge at
+constant height does not: the contact force on the edge is horizontal, friction (mu = 1) holds
+the edge down, and the box tips instead.
+
 The spring of each flap is a zero-length spatial tendon between an anchor on the box and a point
 on the flap, both near the hinge: its torque is -S sin(theta + beta), an over-centre (toggle)
 spring. S and beta are set per flap so that the closed-position stiffness is spring_nm_per_rad
 and the flap's net torque (spring + gravity) changes sign at overcentre_deg: flicked open less
 than that, the flap falls back closed; pushed beyond, it swings on and rests against the wall.
+
+MuJoCo filters contacts between a body and its parent, so the flaps never touch the walls: the
+joint range [0, 269 deg] stands for the wall tops (closed) and the outer wall (open). Flaps do
+touch each other (a closed long flap holds a short flap down). The instance mass is spread over
+the board area (floor, walls, flaps) at one areal density.
 """
 from __future__ import annotations
 
