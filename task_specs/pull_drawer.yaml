@@ -20,9 +20,9 @@ objects:
   - name: drawer
     kind: drawer
     instances:
-      - {category: gray_wooden_drawer, size_cm: [26, 20, 10], mass_kg: 1.6, color: [0.55, 0.55, 0.57]}
-      - {category: white_plastic_drawer, size_cm: [24, 19, 10], mass_kg: 0.9, color: [0.93, 0.93, 0.9]}
-      - {category: bamboo_drawer, size_cm: [27, 21, 10.5], mass_kg: 1.3, color: [0.78, 0.62, 0.38]}
+      - {category: gray_wooden_drawer, size_cm: [26, 20, 13], mass_kg: 1.6, color: [0.55, 0.55, 0.57]}
+      - {category: white_plastic_drawer, size_cm: [24, 19, 12.5], mass_kg: 0.9, color: [0.93, 0.93, 0.9]}
+      - {category: bamboo_drawer, size_cm: [27, 21, 14], mass_kg: 1.3, color: [0.78, 0.62, 0.38]}
     held_out: [bamboo_drawer]
   - name: item
     kind: box
@@ -129,7 +129,7 @@ teaching:
     # 2 R grasp the handle
     - {t: 3.0, R: {ref: drawer/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 3 L stabilise: press the cabinet top behind the drawer
-    - {t: 4.8, L: {ref: drawer, pos: [-0.03, 0, 0.116], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
+    - {t: 4.8, L: {ref: drawer, pos: [-0.03, 0, 0.146], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 4 R pull the drawer out 0.13 m
     - {t: 6.8, R: {ref: drawer/handle, pos: [0.13, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 5 L pre-grasp high above the object (leaving the cabinet top steeply upward)
@@ -137,11 +137,11 @@ teaching:
     # 6 L grasp across the object's width, fingertips 1.5 cm above the table
     - {t: 10.3, L: {ref: item, pos: [0, 0, 0.025], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
     # 7 L carry it high over the open drawer
-    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.21], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
+    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.30], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
     # 8 L lower and release it just above the tray walls
     - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 9 L stabilise the cabinet again
-    - {t: 16.3, L: {ref: drawer, pos: [-0.03, 0, 0.116], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
+    - {t: 16.3, L: {ref: drawer, pos: [-0.03, 0, 0.146], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 10 R push the drawer shut
     - {t: 18.5, R: {ref: drawer/handle, pos: [-0.003, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
 

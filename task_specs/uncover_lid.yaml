@@ -2,12 +2,16 @@
 # handles. Three substeps, synchronous (both hands at every keyframe): go to the lower middle part
 # of the lid (LR), lift the lid (LR), put the lid down to one side (LR). 12 keyframes.
 #
-# Frames (world/objects/lidded_box.py): "lidded_box/lid" is the lid's centre (half its height
-# below the lid's top), axes as the body's: x along the length, y across. The hands squeeze the
-# lid's two long skirts (faces at y = +-W/2) with closed fingers held vertically, jaws along y, so
+# Frames (world/objects/lidded_box.py), axes as the body's (x along the length, y across):
+# "lidded_box/skirt_py" / "skirt_ny" sit at the middle of the lower edge of the lid's long skirts'
+# outer faces (y = +-W/2), "lidded_box/foot_py" / "foot_ny" on the table right below them. The
+# hands squeeze the lid's two long skirts with closed fingers held vertically, jaws along y, so
 # the outer face of the closed fingers (13 mm from the TCP) presses 3 mm into each skirt; nothing
 # else holds the lid. Each jaw points away from its arm's base (L -y, R +y): the wrists then stay
-# in the middle of their range. Units: metres, degrees.
+# in the middle of their range. The box body must stay where it is all along (the paper's failure:
+# squeezing too hard or too far apart lifts the whole box), and the lid must come up level and
+# held by both hands (the other failure: without coordination it tilts and falls). Units: metres,
+# degrees.
 name: uncover_lid
 description: >-
   Both hands come down beside the lid's long sides, squeeze its skirt, lift it 12 cm, carry it
@@ -63,6 +67,7 @@ substeps:
       of:
         - {type: contact, object: lidded_box/lid, arm: L}
         - {type: contact, object: lidded_box/lid, arm: R}
+        - {type: still, object: lidded_box, max_translation_m: 0.01, max_rotation_deg: 3}
   - name: lift_lid
     arm: LR
     object: lidded_box
@@ -71,7 +76,8 @@ substeps:
       type: all
       of:
         - {type: lifted, object: lidded_box/lid, min_height_m: 0.08}
-        - {type: still, object: lidded_box, max_translation_m: 0.02, max_rotation_deg: 5}
+        - {type: orientation, object: lidded_box/lid, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 10}
+        - {type: still, object: lidded_box, max_translation_m: 0.01, max_rotation_deg: 3}
         - {type: contact, object: lidded_box/lid, arm: L}
         - {type: contact, object: lidded_box/lid, arm: R}
   - name: put_lid_aside
@@ -85,66 +91,68 @@ substeps:
         - {type: orientation, object: lidded_box/lid, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 15}
         - {type: not, of: {type: contact, object: lidded_box/lid, arm: L}}
         - {type: not, of: {type: contact, object: lidded_box/lid, arm: R}}
-        - {type: still, object: lidded_box, max_translation_m: 0.03, max_rotation_deg: 8}
+        - {type: still, object: lidded_box, max_translation_m: 0.01, max_rotation_deg: 3}
 
 keyframes: {count: 12}
 
-# Keyposes of the teaching instance (shoe_box 24 x 15 x 10 cm, lid 3 cm: the lid frame is 8.5 cm
-# up). TCP 9 mm above the lid frame puts the fingertips 4 mm above the skirt's lower edge; y =
-# +-(W/2 + 10 mm) squeezes. Set down: the lid frame ends 1.8 cm above the table, 6.7 cm lower than
-# it started, 26 cm along +x.
+# Keyposes relative to the lid's skirt frames (skirt_py for L, skirt_ny for R: the middle of the
+# long skirt's lower edge, outer face) and, for the set-down, the foot frames on the table right
+# below them, so that one teaching holds every instance the same way whatever its width, lid
+# height and box height. Grasp: TCP 24 mm above the skirt's lower edge (the fingertips 4 mm above
+# it) and 10 mm out from its outer face (the closed fingers' outer faces press 3 mm into it). Set
+# down: the TCP 27 mm above the table puts the lid's edge 3 mm above it, 26 cm along +x.
 teaching:
   fps: 20
   hold_s: 0.5
   keyframes:
-    # 1 both hands above the long sides, fingers closed
+    # 1 both hands above the long sides, 3 cm out, fingers closed
     - t: 1.5
-      L: {ref: lidded_box/lid, pos: [0, 0.115, 0.08], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.115, 0.08], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 2 down beside the skirt, 3 cm out
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.04, 0.095], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.04, 0.095], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 2 down beside the skirt
     - t: 3.0
-      L: {ref: lidded_box/lid, pos: [0, 0.115, 0.009], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.115, 0.009], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.04, 0.024], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.04, 0.024], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 3 squeeze the lower part of the skirt from both sides
     - t: 4.2
-      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.009], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.009], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.01, 0.024], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.01, 0.024], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 4 break it loose: up 1 cm
     - t: 5.4
-      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.019], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.019], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.01, 0.034], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.01, 0.034], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 5 lift
     - t: 6.6
-      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.06], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.06], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 6 lift clear of the box: 12 cm up
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.01, 0.075], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.01, 0.075], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 6 lift clear of the box: 11 cm up
     - t: 8.0
-      L: {ref: lidded_box/lid, pos: [0, 0.085, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/skirt_py, pos: [0, 0.01, 0.135], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0, -0.01, 0.135], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 7 carry toward +x
     - t: 9.6
-      L: {ref: lidded_box/lid, pos: [0.10, 0.085, 0.13], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.10, -0.085, 0.13], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/skirt_py, pos: [0.1, 0.01, 0.145], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0.1, -0.01, 0.145], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 8 above the place beside the box
     - t: 11.2
-      L: {ref: lidded_box/lid, pos: [0.26, 0.085, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.26, -0.085, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 9 lower to 1 cm above the table
+      L: {ref: lidded_box/skirt_py, pos: [0.26, 0.01, 0.135], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/skirt_ny, pos: [0.26, -0.01, 0.135], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 9 lower: the lid's edge 1 cm above the table
     - t: 12.8
-      L: {ref: lidded_box/lid, pos: [0.26, 0.085, -0.048], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.26, -0.085, -0.048], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 10 set it down
+      L: {ref: lidded_box/foot_py, pos: [0.26, 0.01, 0.034], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/foot_ny, pos: [0.26, -0.01, 0.034], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+    # 10 set it down: the edge 3 mm above the table
     - t: 14.0
-      L: {ref: lidded_box/lid, pos: [0.26, 0.085, -0.058], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.26, -0.085, -0.058], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/foot_py, pos: [0.26, 0.01, 0.027], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/foot_ny, pos: [0.26, -0.01, 0.027], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 11 let go: both hands move out 3 cm
     - t: 15.2
-      L: {ref: lidded_box/lid, pos: [0.26, 0.115, -0.058], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.26, -0.115, -0.058], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/foot_py, pos: [0.26, 0.04, 0.027], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/foot_ny, pos: [0.26, -0.04, 0.027], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 12 retreat upward
     - t: 16.6
-      L: {ref: lidded_box/lid, pos: [0.26, 0.115, 0.04], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
-      R: {ref: lidded_box/lid, pos: [0.26, -0.115, 0.04], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: lidded_box/foot_py, pos: [0.26, 0.04, 0.125], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}
+      R: {ref: lidded_box/foot_ny, pos: [0.26, -0.04, 0.125], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
 
 evaluation:
   trials_per_combination: 5   # 5 per box: 5 x 5 = 25 trials (paper)

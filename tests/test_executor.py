@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from yoto_pipeline.motion import (ArmTarget, BimanualExecutor, BimanualKeyframe, down_pose,
+from yoto_pipeline.motion import (ArmTarget, BimanualExecutor, BimanualKeyframe, MotionError, down_pose,
                                   teaching_keyframes)
 from yoto_pipeline.oracle import instance_combinations, run_oracle, run_oracle_all_instances
 from yoto_pipeline.spec import load_task
@@ -310,3 +310,20 @@ def test_oracle_passes_every_substep_for_every_instance(path):
         pytest.skip(str(exc))
     failed = [r.summary() for r in summary.results if not r.success]
     assert not failed, "\n".join(failed)
+
+
+def test_keyposes_follow_moved_objects(scene):
+    from yoto_pipeline.motion import keyframes_from_object_poses, object_local_frames, scene_frames
+    from yoto_pipeline.motion.keyposes import pose2d_matrix
+    frames = scene_frames(scene)
+    local = object_local_frames(scene)
+    shift = pose2d_matrix([0.03, -0.02], 15.0)
+    moved = {o: shift @ frames[f"{o}/body"] for o in ("block", "can")}
+    original = teaching_keyframes(scene)
+    derived = keyframes_from_object_poses(scene.task.spec, moved, local)
+    for a, b in zip(original, derived):
+        for arm in a.targets:
+            assert np.allclose(b.targets[arm].pose, shift @ a.targets[arm].pose, atol=1e-9)
+            assert b.targets[arm].grip == a.targets[arm].grip
+    with pytest.raises(MotionError, match="no pose given for object"):
+        keyframes_from_object_poses(scene.task.spec, {"block": moved["block"]}, local)

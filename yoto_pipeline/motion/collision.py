@@ -8,10 +8,11 @@ involve an arm geom are classified:
 - self:      two geoms of one arm touch (pairs close along the chain are excluded in the model);
 - arm_scene: an arm geom touches the table or an object.
 
-Intended contacts are not collisions: an arm's fingers and finger pads touching the object it is
-about to grasp (the object of a closed keyframe), and any part of its gripper touching an object
-it already holds. The table is never intended for arm links. Objects an arm holds move with its
-TCP in the scratch state, so the other arm sees them where they are carried.
+Intended contacts are not collisions: an arm's fingers and finger pads on the object its keypose
+refers to (grasping, pressing, pushing it: allowed from first contact to the end of the move, or
+all along for an arm holding its pose), and any part of its gripper on an object it holds. The
+table is never intended for arm links. Particles (water) are no obstacles. Objects an arm holds
+move with its TCP in the scratch state, so the other arm sees them where they are carried.
 """
 from __future__ import annotations
 
@@ -78,6 +79,7 @@ class CollisionChecker:
         self.initial_qpos = scene.make_data().qpos.copy()
         m = model
         self.geom_names = [m.geom(g).name or f"geom{g}" for g in range(m.ngeom)]
+        self.geom_id = {n: g for g, n in enumerate(self.geom_names)}
         self.body_names = [m.body(b).name for b in range(m.nbody)]
         body_of = m.geom_bodyid
         self.arm_of = np.full(m.ngeom, "", dtype=object)
@@ -103,6 +105,9 @@ class CollisionChecker:
             for o in objects:
                 if root == o or root.startswith(f"{o}/"):
                     self.object_of[g] = o
+        # particles (water) are no obstacle: an arm wading through spilled water is not a collision
+        particle_bodies = {b for ox in scene.objects.values() for b in getattr(ox, "particle_bodies", [])}
+        self.ignored = np.array([self.body_names[body_of[g]] in particle_bodies for g in range(m.ngeom)])
         self.free_qpos_adr: dict[str, int] = {}
         for o in objects:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{o}/free")
@@ -197,6 +202,8 @@ class CollisionChecker:
                 continue
             if not a1:  # put the arm geom first
                 g1, g2, a1, a2 = g2, g1, a2, a1
+            if self.ignored[g2]:
+                continue
             if a2 and a2 != a1:
                 kind, arm = "arm_arm", "LR"
             elif a2 == a1:

@@ -140,7 +140,7 @@ class BimanualExecutor:
                  stop_on_collision: bool = True, plan_around_collisions: bool = True,
                  linear_when_holding: bool = True, velocity_feedforward: bool = True,
                  jaw_symmetric: bool = True, collision_step_rad: float = 0.01,
-                 retreat_m: float = 0.04, monitor_every: int = 10, seed: int = 0):
+                 retreat_m: float = 0.04, approach_m: float = 0.04, monitor_every: int = 10, seed: int = 0):
         self.scene = scene
         cell = scene.task.workcell
         self.cell = cell
@@ -154,6 +154,8 @@ class BimanualExecutor:
         self.jaw_symmetric = jaw_symmetric
         self.collision_step_rad = collision_step_rad
         self.retreat_m = float(retreat_m)
+        self.approach_m = float(approach_m)
+        self.near_checker = CollisionChecker(scene, clearance_m=0.02)
         self.monitor_every = int(monitor_every)
         self.seed = int(seed)
         self.planner = JointPathPlanner(self.checker, self.limits)
@@ -365,6 +367,43 @@ class BimanualExecutor:
         rctx = _Contacts({a: ctx.allowed.get(a, set()) for a in ARMS if a not in moves}, {}, leaving, ctx.held)
         return synchronize(lin), rctx
 
+    def _approach(self, kf: BimanualKeyframe, q_goal, targets, data, grip_state, ctx: "_Contacts"):
+        """A straight final approach of approach_m along the approach axis for moving open arms
+        that grasp at this keyframe or whose goal puts the gripper within 2 cm of the keypose's
+        object (a press, a push): the free move ends approach_m short, so the contact is made
+        head-on rather than by a sweeping joint path. Returns (segment or None, its contacts context, the free move's
+        goals)."""
+        if self.approach_m <= 0:
+            return None, ctx, q_goal
+        q_hold = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a not in q_goal}
+        base_qpos = np.array(data.qpos)
+        moves, q_pre = {}, dict(q_goal)
+        near = None
+        for a, t in kf.targets.items():
+            if a not in q_goal or grip_state[a] != "open" or not t.object:
+                continue
+            if near is None and t.grip != "closed":
+                near = self.near_checker.check({**q_hold, **q_goal}, base_qpos)
+            if t.grip != "closed" and not any(c.arm == a and self.near_checker.object_of[self.near_checker.geom_id[c.geom2]] == t.object
+                       and self.near_checker.geom_id[c.geom1] in self.near_checker.gripper_geoms[a] for c in near):
+                continue
+            T = targets[a]
+            T_pre = T.copy()
+            T_pre[:3, 3] -= self.approach_m * T[:3, 2]
+            res = self.solvers[a].solve(T_pre, q_seed=q_goal[a], n_seeds=4)
+            if not res.success or np.abs(res.q - q_goal[a]).max() > 0.6:
+                continue  # no nearby pre-approach pose: go straight to the goal
+            moves[a] = (self.solvers[a], T_pre, T, res.q)
+            q_pre[a] = res.q
+        if not moves:
+            return None, ctx, q_goal
+        lin = plan_linear(moves, self.limits)
+        if lin is None:
+            return None, ctx, q_goal
+        actx = _Contacts(ctx.allowed, {a: v for a, v in ctx.arriving.items() if a in moves}, ctx.gripper_allowed,
+                         ctx.held)
+        return synchronize(lin), actx, q_pre
+
     # ------------------------------------------------------------------ stepping
     def _step(self, data: mujoco.MjData, n: int, counters: dict, on_frame: FrameCallback | None,
               frame_every: int) -> None:
@@ -469,7 +508,28 @@ class BimanualExecutor:
                 q_from = dict(q_cmd)
                 for a, tr in (retreat or {}).items():
                     q_from[a] = tr.q_goal.copy()
-                plan = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
+                approach, actx, q_pre = self._approach(kf, q_goal, targets, data, grip_state, ctx)
+                if approach:
+                    main_ctx = _Contacts(ctx.allowed, {a: v for a, v in ctx.arriving.items() if a not in approach},
+                                         ctx.gripper_allowed, ctx.held)
+                    plan = self.plan_keyframe(k, q_from, q_pre, {**targets, **{a: self.solvers[a].fk(q_pre[a])
+                                                                              for a in approach}},
+                                              data, grip_state, holding, main_ctx)
+                    q_hold = {a: (plan.q_goal.get(a) if a in plan.q_goal else np.array(data.qpos[scene.arm_qpos_adr[a]]))
+                              for a in ARMS if a not in approach}
+                    a_cols = self._check([approach], q_hold, np.array(data.qpos), actx)
+                    t_main = sum(max(t.duration for t in seg.values()) for seg in plan.segments)
+                    a_cols = [Collision(c.kind, c.arm, c.geom1, c.geom2, c.body1, c.body2, c.distance_m,
+                                        (c.time_s or 0.0) + t_main) for c in a_cols]
+                    goal = {**plan.q_goal, **{a: tr.q_goal.copy() for a, tr in approach.items()}}
+                    plan = _Plan(plan.segments + [approach], goal, f"{plan.method}+approach", plan.own,
+                                 plan.collisions + a_cols, plan.avoided)
+                    if plan.collisions:  # the head-on approach does not fit: go straight to the goal
+                        direct = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
+                        if not direct.collisions:
+                            plan = direct
+                else:
+                    plan = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
             except MotionError as exc:
                 failures.append(Failure(k, kf.arms, "trajectory", str(exc)))
                 reports.append(KeyframeReport(k, kf.arms, q_start, q_goal, ik, flipped, targets, 0.0, grips,

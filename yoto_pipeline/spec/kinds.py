@@ -49,9 +49,11 @@ KINDS: dict[str, KindInfo] = {
         {"handle_size_cm": 4.0, "wall_m": 0.004},
         "open cylinder with a side handle"),
     "lidded_box": KindInfo(
-        CUBOID, ("body", "lid"), (),
+        CUBOID, ("body", "lid", "skirt_py", "skirt_ny", "foot_py", "foot_ny"), (),
         {"lid_height_cm": 3.0, "lid_mass_kg": 0.08, "clearance_m": 0.002},
-        "box whose loose lid lifts off; length, width, height of the closed box"),
+        "box whose loose lid lifts off; length, width, height of the closed box; 'skirt_py'/'skirt_ny' "
+        "are the middles of the lower edges of the lid's long skirts (outer faces, +-y), 'foot_py'/"
+        "'foot_ny' the points on the table right below them"),
     "flap_box": KindInfo(
         CUBOID, ("body", "flap_long_a", "flap_long_b", "flap_short_a", "flap_short_b"),
         ("flap_long_a", "flap_long_b", "flap_short_a", "flap_short_b"),
@@ -61,8 +63,9 @@ KINDS: dict[str, KindInfo] = {
     "pen": KindInfo(("length", "diameter"), ("body",), description="rigid pen lying on the table"),
     "cup": KindInfo(CYLINDER, ("body", "mouth"), (), {"wall_m": 0.003}, description="open pen cup"),
     "basket": KindInfo(
-        CUBOID, ("body", "rim"), (), {"wall_m": 0.006},
-        "woven open basket, resting mouth down; flipping it turns the mouth up"),
+        CUBOID, ("body", "rim", "wall_py", "wall_ny"), (), {"wall_m": 0.006},
+        "woven open basket, resting mouth down; flipping it turns the mouth up; 'wall_py'/'wall_ny' "
+        "are the centres of the long walls' outer faces (+-y, half height)"),
 }
 
 

@@ -4,9 +4,13 @@ basket (length x width x height, cm): a light open box (floor and four walls of 
 upside down: in the body frame the floor is the plate at the top (z from height - wall_m to height)
 and the mouth is the open face on the table (z = 0). The site "<obj>/rim" sits at the mouth's
 centre with its z axis pointing out of the mouth (down at first, body z turned 180 degrees about
-x); flipping the basket turns that axis up. Wider than the 80 mm jaws on both axes, it is
-non-prehensile: it is tipped over an edge, pushing or lifting one side. Thin visual-only bands on
-the walls give it a woven look; they do not collide.
+x); flipping the basket turns that axis up. The sites "<obj>/wall_py" and "<obj>/wall_ny" sit at
+the centres of the long walls' outer faces (y = +-width/2, half height), axes as the body's: hands
+taught relative to them squeeze every instance the same way, about an axis at half height, so that
+a basket turned over about it comes down mouth up where the hands set it down. Wider than the
+80 mm jaws on both axes, it is non-prehensile: it is tipped over an edge, pushing or lifting one
+side, or squeezed between two hands. Thin visual-only bands on the walls give it a woven look;
+they do not collide.
 """
 from __future__ import annotations
 
@@ -53,6 +57,8 @@ def build_basket(ctx: ObjectContext) -> ObjectXml:
         *bands,
         ctx.site("body"),
         ctx.site("rim", (0.0, 0.0, 0.0), fmt(MOUTH_DOWN)),
+        ctx.site("wall_py", (0.0, hy, H / 2)),
+        ctx.site("wall_ny", (0.0, -hy, H / 2)),
         "</body>",
     ])
     # interior: from the floor's inner face towards the mouth (the rim frame's z)

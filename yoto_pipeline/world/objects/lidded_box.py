@@ -7,6 +7,14 @@ over the body's walls with clearance_m on each side. The lid rests on the walls'
 grippers lift it from two opposite sides: squeezing the skirt's lower part, or hooking their
 fingertips under the skirt's lower edge, which stands out WALL_M + clearance_m beyond the body's
 wall. Nothing holds the lid but gravity and friction.
+
+Frames (axes as the body's: x along the length, y across, z up): "lid" at the lid's centre (half
+lid_height_cm below its top); "skirt_py" / "skirt_ny" on the lid, at the middle of the lower edge
+of its long skirts' outer faces (y = +-width/2, lid_height_cm below the top); "foot_py" /
+"foot_ny" on the box body, on the table right below them. A grasp taught relative to the skirt
+frames holds every instance the same way (whatever its width and lid height), and a set-down
+taught relative to the foot frames puts the lid's edge at the same height above the table
+(whatever the box's height).
 """
 from __future__ import annotations
 
@@ -146,11 +154,15 @@ def build_lidded_box(ctx: ObjectContext) -> ObjectXml:
         ctx.root_open(free=True),
         parts_xml(body_parts, g.body_mass, ctx.rgba),
         ctx.site("body"),
+        ctx.site("foot_py", (0.0, hy, 0.0)),
+        ctx.site("foot_ny", (0.0, -hy, 0.0)),
         "</body>",
         f'<body name="{n}/lid" pos="{lid_pos}" quat="{lid_quat}">',
         f'<freejoint name="{n}/lid_free"/>',
         parts_xml(lid_parts, g.lid_mass, lid_rgba),
         f'<site name="{n}/lid" pos="0 0 0" size="0.004" rgba="0 1 0 0"/>',
+        *(f'<site name="{n}/skirt_{tag}" pos="0 {s * hy:.6g} {-hz:.6g}" size="0.004" rgba="0 1 0 0"/>'
+          for tag, s in (("py", 1), ("ny", -1))),
         "</body>",
     ])
     inner = ContainerSpec(body=n, shape="box", floor=(0.0, 0.0, WALL_M), height=g.body_height - WALL_M,

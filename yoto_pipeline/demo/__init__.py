@@ -1,0 +1,1 @@
+"""Demonstrations: the synthetic human-hands renderer and ingestion of recorded binocular videos."""
