@@ -6,13 +6,15 @@
 #
 # Frames (world/objects/basket.py): the body frame sits at the centre of the mouth on the table,
 # x along the length, y across, z up; the floor is the top plate. "basket/rim" sits at the mouth's
-# centre with its z axis out of the mouth (down at first): flipping the basket turns it up. The
-# hands point at each other (L along world -y, R along +y), their closed fingertips pressing the
-# long walls at half height, jaws along x (the gripper bodies stay 3 cm above the table). Turning
-# the basket about world y is a roll of both wrists about their approach, opposite ways (L
-# twist -theta, R +theta), in 60 deg steps (each under 180 deg, so the IK keeps the direction);
-# the squeeze axis is at half height, so the basket sets down mouth up at the same hand height.
-# Units: metres, degrees.
+# centre with its z axis out of the mouth (down at first): flipping the basket turns it up.
+# "basket/wall_py" / "wall_ny" sit at the centres of the long walls' outer faces (half height),
+# axes as the body's. The hands point at each other (L along world -y, R along +y), their closed
+# fingertips pressing the long walls at half height, jaws along x (the gripper bodies stay clear
+# of the table). Turning the basket about world y is a roll of both wrists about their
+# approach, opposite ways (L twist -theta, R +theta), in 60 deg steps (each under 180 deg, so the
+# IK keeps the direction); the squeeze axis is at half height, so the basket sets down mouth up
+# at the same hand height. The basket must stay between both hands while it turns (it must not
+# drop and land mouth up by chance). Units: metres, degrees.
 name: flip_basket
 description: >-
   Both hands squeeze the mouth-down basket's long walls, lift it 11 cm, roll it over 180 deg
@@ -74,7 +76,14 @@ substeps:
     arm: LR
     object: basket
     end_keyframe: 8
-    success: {type: orientation, object: basket/rim, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 25}
+    success:
+      type: all
+      of:
+        - {type: orientation, object: basket/rim, axis: [0, 0, 1], target: [0, 0, 1], tolerance_deg: 25}
+        # still in the air: the half-height frame (turning about it does not raise it)
+        - {type: lifted, object: basket/wall_py, min_height_m: 0.08}
+        - {type: contact, object: basket, arm: L}
+        - {type: contact, object: basket, arm: R}
   - name: put_basket_down
     arm: LR
     object: basket
@@ -89,60 +98,63 @@ substeps:
 
 keyframes: {count: 12}
 
-# Keyposes of the teaching instance (wicker_basket 24 x 16 x 12 cm), in the basket's body frame:
-# squeeze at y = +-(W/2 + 1.6 cm) (the closed fingertips reach 2 cm past the TCP), z = H/2.
+# Keyposes relative to the long walls' frames (wall_py for L, wall_ny for R: the centre of the
+# wall's outer face, at half height), so that every instance is squeezed the same way whatever
+# its width and height: the TCP 18 mm out from the wall puts the closed fingertips (20 mm past
+# the TCP) 2 mm into it. The squeeze axis stays at half height, so the basket turned over about it
+# comes down mouth up at the hands' starting height.
 teaching:
   fps: 20
   hold_s: 0.5
   keyframes:
     # 1 both hands level with the walls' middle, 6 cm out, fingers closed
     - t: 1.5
-      L: {ref: basket, pos: [0, 0.14, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
-      R: {ref: basket, pos: [0, -0.14, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.06, 0], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.06, 0], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
     # 2 fingertips 2 mm from the long walls
     - t: 3.0
-      L: {ref: basket, pos: [0, 0.102, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
-      R: {ref: basket, pos: [0, -0.102, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
-    # 3 squeeze: fingertips 4 mm into each wall
+      L: {ref: basket/wall_py, pos: [0, 0.022, 0], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.022, 0], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+    # 3 squeeze: fingertips 2 mm into each wall (about 30 N each)
     - t: 4.0
-      L: {ref: basket, pos: [0, 0.096, 0.06], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.06], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
     # 4 lift 2 cm
     - t: 5.2
-      L: {ref: basket, pos: [0, 0.096, 0.08], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.08], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.02], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.02], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
     # 5 lift 11 cm: the basket's corners clear the table as it turns
     - t: 6.6
-      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
     # 6 turn the basket 60 deg about world y (wrists roll opposite ways)
     - t: 8.0
-      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -60, grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 60, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -60, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 60, grip: closed}
     # 7 turn 120 deg
     - t: 9.4
-      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -120, grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 120, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -120, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 120, grip: closed}
     # 8 turn 180 deg: mouth up
     - t: 10.8
-      L: {ref: basket, pos: [0, 0.096, 0.17], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.17], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
     # 9 lower
     - t: 12.2
-      L: {ref: basket, pos: [0, 0.096, 0.08], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.08], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.02], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.02], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
     # 10 set it down (its floor 1 mm above the table)
     - t: 13.4
-      L: {ref: basket, pos: [0, 0.096, 0.061], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket, pos: [0, -0.096, 0.061], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.018, 0.001], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.018, 0.001], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
     # 11 let go: both hands move out 4.4 cm
     - t: 14.6
-      L: {ref: basket, pos: [0, 0.14, 0.061], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket, pos: [0, -0.14, 0.061], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.06, 0.001], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.06, 0.001], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
     # 12 retreat up
     - t: 16.0
-      L: {ref: basket, pos: [0, 0.16, 0.2], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket, pos: [0, -0.16, 0.2], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.08, 0.14], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.08, 0.14], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
 
 evaluation:
   trials_per_combination: 5   # 5 per basket: 5 x 3 = 15 trials

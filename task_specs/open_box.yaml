@@ -8,9 +8,11 @@
 # sits at the middle of its free edge, x along the hinge, y inward (from the hinge toward the box's
 # centre), z up (closed). Every flap is an over-centre toggle: flicked past overcentre_deg (140)
 # it swings on and hangs against the wall; short of it, it falls back shut. The hands dip their
-# closed fingertips through the gap between the free edges, slide toward the hinge so the edge
-# rides up their fingers, go over the hinge and press the flap down outside, past the toggle point.
-# Long flaps are W/2 - 2 cm deep (a 4 cm gap for the 2.6 cm of closed fingers). Units: m, deg.
+# closed fingertips through the gap between the free edges, press them lightly against the edge
+# and move them along the edge's arc about the hinge: friction lifts the edge (a slide toward the
+# hinge at constant height friction-locks and tips the box), then the flap rests on the fingers,
+# which carry it over the hinge and past the toggle point outside. Long flaps are W/2 - 2 cm deep
+# (a 4 cm gap for the 2.6 cm of closed fingers). Units: m, deg.
 name: open_box
 description: >-
   Both hands reach into the gap between the long flaps and flick them open outward, then do the
@@ -98,77 +100,84 @@ keyframes: {count: 16}
 
 # Keyposes of the teaching instance (small_delivery_box 30 x 22 x 15 cm, long flaps 9 cm, short
 # 8 cm), each hand in the frame of the flap it opens: L the +y and +x flaps, R the -y and -x ones.
-# Positions are (along the hinge, inward, up) from the flap's free edge; TCP 4 mm above the edge
-# puts the fingertips 1.5 cm below the flap. The hands work the long flaps 4.5 cm either side of
-# the box's middle. Jaws point away from each arm's base (L world -y, R world +y).
+# Positions are (along the hinge, inward, up) from the flap's free edge. The closed fingers reach
+# 13 mm either side of the TCP along the jaw, which points inward, and their tips lie 2 cm beyond
+# the TCP: TCP y = 13 mm - press + r (cos a - 1), z = r sin a + 20 mm - depth of the tips below the
+# edge, for the edge at angle a on its arc of radius r; arc points 20-45 deg apart keep the chords
+# within 2 mm of the arc. The same keyposes open the 7-10 cm flaps of every instance: past ~45 deg
+# the flap rests on the fingers wherever they are along it. The hands work the long flaps 5 cm
+# either side of the box's middle (inside the short flaps' gap: at |x| > 5.9 cm the fingertips
+# would hit the short flaps below) and the short flaps 5 cm off the middle toward their own arm's
+# side. The approach is tilted 20 deg along the hinge, the wrist away from the other hand: with the
+# fingers vertical the two wrist-2 housings (10 cm long across the gap) touch each other.
 teaching:
   fps: 20
   hold_s: 0.4
   keyframes:
     # 1 above the gap between the long flaps
-    - t: 1.5
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, 0.02, 0.1], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, 0.02, 0.1], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 2 dip the fingertips 1.5 cm below the long flaps' free edges
+    - t: 1.6
+      L: {ref: flap_box/flap_long_a, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 2 dip the closed fingertips ~1.5 cm below the free edges, 4 mm off them
     - t: 2.8
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, 0.02, 0.004], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, 0.02, 0.004], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 3 slide under the free edge toward the hinge: the flap rides up
-    - t: 3.8
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.01, 0.004], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.01, 0.004], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 4 flick: the flap at ~70 deg
-    - t: 5.0
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.045, 0.03], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.045, 0.03], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 5 flick: the flap near vertical
-    - t: 6.2
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.075, 0.06], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.075, 0.06], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 6 over the hinge, pushing the flap past vertical
-    - t: 7.6
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.11, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.11, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 7 press it down outside past the over-centre angle (~145 deg)
-    - t: 9.0
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.139, 0.054], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.139, 0.054], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-    # 8 retreat up; the flap swings down against the wall
-    - t: 10.4
-      L: {ref: flap_box/flap_long_a, pos: [-0.045, -0.14, 0.16], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_long_b, pos: [-0.045, -0.14, 0.16], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_long_a, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 3 press 2 mm against the free edges
+    - t: 3.6
+      L: {ref: flap_box/flap_long_a, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 4 along the edges' arcs (9 cm about the hinges): friction lifts them, ~20 deg
+    - t: 4.6
+      L: {ref: flap_box/flap_long_a, pos: [0.05, 0.006, 0.038], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, 0.006, 0.038], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 5 ~45 deg: the flaps now rest on the fingers
+    - t: 5.6
+      L: {ref: flap_box/flap_long_a, pos: [0.05, -0.015, 0.070], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, -0.015, 0.070], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 6 ~90 deg, upright
+    - t: 6.8
+      L: {ref: flap_box/flap_long_a, pos: [0.05, -0.078, 0.094], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, -0.078, 0.094], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 7 over the hinges, ~135 deg, fingertips 2 cm below the edges
+    - t: 8.0
+      L: {ref: flap_box/flap_long_a, pos: [0.05, -0.141, 0.065], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, -0.141, 0.065], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 8 ~165 deg, past the toggle point: the flaps swing on against the walls
+    - t: 9.2
+      L: {ref: flap_box/flap_long_a, pos: [0.05, -0.164, 0.025], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_long_b, pos: [0.05, -0.164, 0.025], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
     # 9 above the gap between the short flaps
+    - t: 10.8
+      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 10 dip the fingertips below the short flaps' free edges
     - t: 12.0
-      L: {ref: flap_box/flap_short_a, pos: [0, 0.02, 0.1], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, 0.02, 0.1], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 10 dip the fingertips 1.5 cm below the short flaps' free edges
-    - t: 13.3
-      L: {ref: flap_box/flap_short_a, pos: [0, 0.02, 0.004], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, 0.02, 0.004], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 11 slide under the free edge toward the hinge
-    - t: 14.3
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.01, 0.004], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.01, 0.004], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 12 flick: the flap at ~70 deg
-    - t: 15.5
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.04, 0.03], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.04, 0.03], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 13 flick: the flap near vertical
-    - t: 16.7
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.065, 0.06], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.065, 0.06], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 14 over the hinge, pushing the flap past vertical
-    - t: 18.1
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.1, 0.11], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.1, 0.11], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 15 press it down outside past the over-centre angle
-    - t: 19.5
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.121, 0.049], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.121, 0.049], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-    # 16 retreat up
-    - t: 21.0
-      L: {ref: flap_box/flap_short_a, pos: [0, -0.12, 0.15], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0, -0.12, 0.15], approach: [0, 0, -1], jaw: [-1, 0, 0], grip: closed}
+      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 11 press 2 mm against the free edges
+    - t: 12.8
+      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 12 along the arcs (8 cm about the hinges), ~20 deg
+    - t: 13.8
+      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.006, 0.034], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.006, 0.034], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 13 ~45 deg
+    - t: 14.8
+      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.012, 0.064], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.012, 0.064], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 14 ~90 deg, upright
+    - t: 16.0
+      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.068, 0.084], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.068, 0.084], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 15 over the hinges, ~135 deg
+    - t: 17.2
+      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.124, 0.059], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.124, 0.059], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+    # 16 ~165 deg, past the toggle point
+    - t: 18.4
+      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.144, 0.023], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.144, 0.023], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
 
 evaluation:
   trials_per_combination: 5   # 5 per box: 5 x 4 = 20 trials (paper)

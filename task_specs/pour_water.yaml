@@ -120,39 +120,47 @@ substeps:
 keyframes: {count: 11}
 
 # Keyposes of the teaching instances (mineral_water 20 x 6.5, ceramic_mug 9.5 x 8.2: handle bar
-# centre 7.5 cm out from the mug's axis at 5 cm height). The left hand grasps the bottle from the
-# camera side at 9 cm (below the shoulder), jaws across it (jaw -y leaves the wrist room to roll).
-# Pouring rolls the wrist 110 deg about the approach (world +x): the bottle's top goes toward -y,
-# over the mug, with the mouth 6 cm above the mug's rim and 1 cm short of the mug's axis; the mug
-# then stands 17 cm from the bottle's footprint, lifted 6 cm. Keyposes after the mug is picked are
+# centre 7.5 cm out from the mug's axis at 5 cm height). The right hand pinches the handle bar with
+# its approach tilted 20 deg down (a level approach at 4.5-5 cm puts the wrist-2 housing on the
+# table for the lower mugs) and keeps that grip to the put-down, so the mug stays upright. The left
+# hand grasps the bottle from the camera side 11 cm below the mouth (frame water_bottle/mouth, so
+# the mouth-to-grasp lever is the same for every bottle height), jaws across it (jaw -y leaves the
+# wrist room to roll). Pouring rolls the wrist 110 deg about the approach (world +x) at a pose given
+# in the bottle's footprint frame: the mouth ends at the same place for every bottle, 9.8 cm from
+# the footprint toward -y and 23.5 cm up, 8 cm above the ceramic mug's rim. Particles leave only
+# past ~105 deg and slide out of the tilted bottle at ~1 m/s, so the jet lands ~7 cm beyond the
+# mouth: the mug's axis stands 7.2 cm past the mouth along the pour (17 cm from the bottle's
+# footprint, lifted 6 cm), the mouth itself outside the rim. Keyposes after the mug is picked are
 # given in the bottle's frame, so the meeting point follows the bottle.
 teaching:
   fps: 20
   hold_s: 0.6
   keyframes:
-    # 1 R in front of the mug handle, 7 cm out
-    - {t: 1.5, R: {ref: mug/handle, pos: [0.07, 0, 0], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: open}}
+    # 1 R above and in front of the mug handle (7 cm out, 5 cm up)
+    - {t: 1.5, R: {ref: mug/handle, pos: [0.07, 0, 0.05], approach: [-0.94, 0, -0.342], jaw: [0, 1, 0], grip: open}}
     # 2 R pinch the handle bar
-    - {t: 3.0, R: {ref: mug/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: closed}}
+    - {t: 3.0, R: {ref: mug/handle, pos: [0, 0, 0], approach: [-0.94, 0, -0.342], jaw: [0, 1, 0], grip: closed}}
     # 3 R lift the mug 6 cm
-    - {t: 4.5, R: {ref: mug/handle, pos: [0, 0, 0.06], approach: [-1, 0, 0], jaw: [0, 1, 0], grip: closed}}
-    # 4 L in front of the bottle, 10 cm out
-    - {t: 6.5, L: {ref: water_bottle, pos: [-0.10, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    - {t: 4.5, R: {ref: mug/handle, pos: [0, 0, 0.06], approach: [-0.94, 0, -0.342], jaw: [0, 1, 0], grip: closed}}
+    # 4 L in front of the bottle, 10 cm out, 11 cm below its mouth
+    - {t: 6.5, L: {ref: water_bottle/mouth, pos: [-0.10, 0, -0.11], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
     # 5 L grasp the bottle across its body
-    - {t: 8.0, L: {ref: water_bottle, pos: [0, 0, 0.09], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    - {t: 8.0, L: {ref: water_bottle/mouth, pos: [0, 0, -0.11], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 6 L lift the bottle 6 cm
-    - {t: 9.5, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
-    # 7 R bring the mug beside the bottle (mug axis 17 cm toward -y, still 6 cm up)
-    - {t: 12.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.11], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
-    # 8 L raise the bottle and roll it 110 deg over the mug: pour
-    - {t: 14.5, L: {ref: water_bottle, pos: [0, -0.0566, 0.2526], approach: [1, 0, 0], jaw: [0, 0.342, -0.9397],
+    - {t: 9.5, L: {ref: water_bottle/mouth, pos: [0, 0, -0.05], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    # 7 R bring the mug beside the bottle (mug axis 17 cm toward -y, handle 11 cm up)
+    - {t: 12.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.11], approach: [0.94, 0, -0.342], jaw: [0, -1, 0],
+                    grip: closed}}
+    # 8 L raise the bottle and roll it 110 deg toward the mug: pour
+    - {t: 14.5, L: {ref: water_bottle, pos: [0, 0.005, 0.2726], approach: [1, 0, 0], jaw: [0, 0.342, -0.9397],
                     grip: closed}}
     # 9 L turn the bottle upright again
-    - {t: 17.0, L: {ref: water_bottle, pos: [0, 0, 0.15], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    - {t: 17.0, L: {ref: water_bottle/mouth, pos: [0, 0, -0.05], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
     # 10 L put the bottle down where it stood and let go
-    - {t: 18.8, L: {ref: water_bottle, pos: [0, 0, 0.093], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
-    # 11 R put the mug down where it was held and let go
-    - {t: 21.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.053], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    - {t: 18.8, L: {ref: water_bottle/mouth, pos: [0, 0, -0.107], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    # 11 R put the mug down where it was held and let go (handle heights 4.5-5.3 cm: 3-11 mm drop)
+    - {t: 21.0, R: {ref: water_bottle, pos: [-0.075, -0.17, 0.056], approach: [0.94, 0, -0.342], jaw: [0, -1, 0],
+                    grip: open}}
 
 evaluation:
   trials_per_combination: 2   # 2 per (bottle, mug) pair: 2 x 6 x 3 = 36 trials (paper)

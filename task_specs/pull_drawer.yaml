@@ -129,7 +129,7 @@ teaching:
     # 2 R grasp the handle
     - {t: 3.0, R: {ref: drawer/handle, pos: [0, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 3 L stabilise: press the cabinet top behind the drawer
-    - {t: 4.8, L: {ref: drawer, pos: [-0.03, 0, 0.146], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
+    - {t: 4.8, L: {ref: drawer/top, pos: [-0.03, 0, 0.016], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 4 R pull the drawer out 0.13 m
     - {t: 6.8, R: {ref: drawer/handle, pos: [0.13, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 5 L pre-grasp high above the object (leaving the cabinet top steeply upward)
@@ -141,7 +141,7 @@ teaching:
     # 8 L lower and release it just above the tray walls
     - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 9 L stabilise the cabinet again
-    - {t: 16.3, L: {ref: drawer, pos: [-0.03, 0, 0.146], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
+    - {t: 16.3, L: {ref: drawer/top, pos: [-0.03, 0, 0.016], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 10 R push the drawer shut
     - {t: 18.5, R: {ref: drawer/handle, pos: [-0.003, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
 

@@ -113,10 +113,13 @@ substeps:
 keyframes: {count: 12}
 
 # Keyposes of the teaching instances (marker_pen 14 x 1.6, whiteboard_marker 13.5 x 1.7, cup
-# 10 x 8). Grasp: TCP 2.1 cm above the table (fingertips 1 mm above it). Upright, both hands point
-# along world +x, the left one's jaw along -y and the right one's along +y (jaw x approach = down
-# puts each pen's +x end up). The pens go in 1.2 cm either side of the cup's axis and are let go
-# with their lower ends 6.5 cm below the rim (the gripper body stays 5 mm above it).
+# 10 x 8). Grasp: TCP 2.1 cm above the table (fingertips 1 mm above it), so the pen's axis runs
+# 2.1 cm - d/2 (~1.3 cm) ahead of the TCP along the approach. Upright, each hand points
+# horizontally across the table from its own side (L along world -y, R along +y), its jaws along
+# world x (jaw x approach = up puts each pen's +x end up): the pens stand ~1.5 cm either side of
+# the cup's axis along y, and the fingers of each hand lie beside its own pen (along x), never
+# between the two pens. The hands let go with the fingers 2 cm above the rim (the pen's lower end
+# ~3 cm above the cup floor) and back off along their approach axes, toward their own sides.
 teaching:
   fps: 20
   hold_s: 0.5
@@ -128,11 +131,11 @@ teaching:
     # 3 L lift it 10 cm
     - {t: 4.5, L: {ref: pen_l, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
     # 4 L upright above the cup, the pen's lower end 3 cm above the rim
-    - {t: 6.5, L: {ref: cup/mouth, pos: [0, 0.012, 0.13], approach: [1, 0, 0], jaw: [0, -1, 0], grip: closed}}
+    - {t: 6.5, L: {ref: cup/mouth, pos: [0, 0.028, 0.13], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: closed}}
     # 5 L lower it into the cup and let go
-    - {t: 8.0, L: {ref: cup/mouth, pos: [0, 0.012, 0.035], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    - {t: 8.0, L: {ref: cup/mouth, pos: [0, 0.028, 0.03], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: open}}
     # 6 L back off toward its own side, out of the right hand's way
-    - {t: 9.5, L: {ref: cup/mouth, pos: [-0.05, 0.14, 0.12], approach: [1, 0, 0], jaw: [0, -1, 0], grip: open}}
+    - {t: 9.5, L: {ref: cup/mouth, pos: [0, 0.15, 0.12], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: open}}
     # 7 R above the other pen
     - {t: 11.5, R: {ref: pen_r, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: open}}
     # 8 R grasp it across
@@ -140,14 +143,11 @@ teaching:
     # 9 R lift it 10 cm
     - {t: 14.5, R: {ref: pen_r, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
     # 10 R upright above the cup
-    - {t: 16.5, R: {ref: cup/mouth, pos: [0, -0.012, 0.13], approach: [1, 0, 0], jaw: [0, 1, 0],
-                    grip: closed}}
+    - {t: 16.5, R: {ref: cup/mouth, pos: [0, -0.028, 0.13], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: closed}}
     # 11 R lower it into the cup beside the first pen and let go
-    - {t: 18.0, R: {ref: cup/mouth, pos: [0, -0.012, 0.035], approach: [1, 0, 0], jaw: [0, 1, 0],
-                    grip: open}}
-    # 12 R back off
-    - {t: 19.5, R: {ref: cup/mouth, pos: [-0.08, -0.012, 0.10], approach: [1, 0, 0], jaw: [0, 1, 0],
-                    grip: open}}
+    - {t: 18.0, R: {ref: cup/mouth, pos: [0, -0.028, 0.03], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: open}}
+    # 12 R back off toward its own side
+    - {t: 19.5, R: {ref: cup/mouth, pos: [0, -0.15, 0.12], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: open}}
 
 evaluation:
   trials_per_combination: 3   # 3 per (pen, pen, cup) combination: 3 x 2 x 2 x 1 = 12 trials

@@ -14,7 +14,7 @@
 # degrees.
 name: uncover_lid
 description: >-
-  Both hands come down beside the lid's long sides, squeeze its skirt, lift it 12 cm, carry it
+  Both hands come down beside the lid's long sides, squeeze its skirt, lift it 11 cm, carry it
   26 cm along +x and put it down beside the box.
 workcell: workcell.yaml
 synchronous: true

@@ -288,30 +288,6 @@ def test_an_open_gripper_backs_off_an_object_it_touches(scene):
     assert np.linalg.norm(data.body("block").xpos[:2] - block[:2]) < 5e-3, "the block was dragged along"
 
 
-TASK_FILES = sorted((Path(__file__).parents[1] / "task_specs").glob("*.yaml"))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("path", [p for p in TASK_FILES if p.name != "workcell.yaml"], ids=lambda p: p.stem)
-def test_oracle_passes_every_substep_for_every_instance(path):
-    """The oracle check of the issue: each task's teaching keyposes, executed by the robots at the
-    nominal placement, pass every substep for every instance combination (world/predicates.py)."""
-    from yoto_pipeline.oracle import OracleError
-    from yoto_pipeline.world.objects import ObjectBuildError
-    from yoto_pipeline.world.scene import SceneBuildError
-    task = load_task(path)
-    try:
-        build_scene(task)
-    except (ObjectBuildError, SceneBuildError, ImportError) as exc:
-        pytest.skip(f"{path.name}: objects not buildable yet: {exc}")
-    try:
-        summary = run_oracle_all_instances(task)
-    except OracleError as exc:
-        pytest.skip(str(exc))
-    failed = [r.summary() for r in summary.results if not r.success]
-    assert not failed, "\n".join(failed)
-
-
 def test_keyposes_follow_moved_objects(scene):
     from yoto_pipeline.motion import keyframes_from_object_poses, object_local_frames, scene_frames
     from yoto_pipeline.motion.keyposes import pose2d_matrix

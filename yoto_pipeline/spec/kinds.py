@@ -29,12 +29,12 @@ KINDS: dict[str, KindInfo] = {
     "box": KindInfo(CUBOID, ("body",), description="rigid cuboid, free on the table"),
     "cylinder": KindInfo(CYLINDER, ("body",), description="rigid upright cylinder, free on the table"),
     "drawer": KindInfo(
-        CUBOID, ("body", "handle", "inner"), ("slide",),
+        CUBOID, ("body", "handle", "inner", "top"), ("slide",),
         {"travel_m": 0.16, "wall_m": 0.008, "handle_length_m": 0.08, "slide_damping": 2.0,
          "slide_friction_n": 6.0, "foot_friction": 0.25},
         "cabinet (free body, standing on a foot of foot_friction) with one drawer on a prismatic slide "
         "along +x; its slide friction exceeds the cabinet's hold on the table, so the cabinet must be "
-        "stabilised; 'inner' is the drawer tray floor centre"),
+        "stabilised; 'inner' is the drawer tray floor centre, 'top' the centre of the cabinet's top face"),
     "capped_bottle": KindInfo(
         CYLINDER, ("body", "cap"), ("cap_turn", "cap_rise"),
         {"cap_height_cm": 2.0, "cap_diameter_cm": 3.4, "thread_pitch_m": 0.003, "free_after_turns": 1.5,

@@ -277,7 +277,9 @@ def build_water_bottle(ctx: ObjectContext) -> ObjectXml:
         pname = f"{n}/water_{i:03d}"
         names.append(pname)
         particles.append(
-            f'<body name="{pname}" pos="{_f(*_to_world(ctx, c))}"><freejoint name="{pname}/free"/>'
+            f'<body name="{pname}" pos="{_f(*_to_world(ctx, c))}">'
+            + "".join(f'<joint name="{pname}/{ax}" type="slide" axis="{v}" limited="false"/>'
+                      for ax, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))) +
             f'<inertial pos="0 0 0" mass="{pm:.9g}" diaginertia="{_f(inertia, inertia, inertia)}"/>'
             f'<geom name="{pname}/geom" type="sphere" size="{pr:.9g}" condim="1" priority="2" '
             f'friction="0 0 0" solref="0.005 1" solimp="0.95 0.99 0.001" mass="0" rgba="0.25 0.5 0.95 1"/></body>')

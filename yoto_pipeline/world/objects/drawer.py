@@ -8,6 +8,10 @@ slide_damping (N s/m) and slide_friction_n (N, Coulomb) so it stays where it is 
 friction exceeds what holds the cabinet on the table (foot_friction x weight), so pulling or
 pushing the drawer without stabilising the cabinet drags the whole cabinet along.
 
+Frames: "body" (footprint centre), "top" (centre of the cabinet's top face, on the cabinet, axes of
+the body: a press keypose given in it fits cabinets of any height), "handle" (centre of the bar) and
+"inner" (centre of the tray floor's upper face), the last two on the drawer, so they move with it.
+
 The drawer is a tray (floor, sides, back) with a front panel flush with the cabinet's front and a
 bar handle: a bar of handle_length_m along y, HANDLE_BAR_DZ tall, HANDLE_BAR_DX deep, held
 HANDLE_STANDOFF in front of the panel by two posts at its ends. Between the posts there is room
@@ -105,6 +109,7 @@ def build_drawer(ctx: ObjectContext) -> ObjectXml:
         ctx.root_open(free=True),
         parts_xml(shell, g.mass * (1 - DRAWER_MASS_SHARE), ctx.rgba),
         ctx.site("body"),
+        ctx.site("top", (0.0, 0.0, H)),
         f'<body name="{n}/drawer" pos="0 0 0">',
         f'<joint name="{n}/slide" type="slide" axis="1 0 0" range="0 {g.travel:.6g}" damping="{damping:.6g}" '
         f'frictionloss="{friction:.6g}" armature="0.05"/>',

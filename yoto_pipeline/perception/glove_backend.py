@@ -1,0 +1,282 @@
+"""The glove backend: finds the six colour markers of each hand's glove (demo.glove) by HSV
+thresholding of the left image, and the same markers again on the epipolar bands of the right image.
+
+Every marker of both palettes has its own hue, so a pixel is classified by hue alone once it is
+saturated and bright enough (the table, floor, robot and glove fabric are far less saturated).
+Objects of a marker's hue are told apart by shape and size: a marker is a small round blob whose
+radius agrees with the hand's other markers (and, once lifted, with its depth: the tracker checks
+r_px = f * MARKER_RADIUS_M / z). Positions are refined to sub-pixel accuracy by a centroid weighted
+with each pixel's colour membership (saturation ramp), computed identically in both views so that
+anti-aliasing, compression and shading shift both views alike and cancel in the disparity.
+
+Work per frame: one HSV conversion of the left image, a hue lookup, one connected-component pass
+per marker colour inside that colour's bounding box; in the right image only small windows around
+the epipolar segment of each marker found on the left.
+"""
+from __future__ import annotations
+
+import colorsys
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..demo import glove
+from .backends import HANDS, KEYPOINTS, N_KEYPOINTS, HandDetection
+from .errors import PerceptionError
+from .stereo import StereoRig
+
+_HUE_PERIOD = 180  # OpenCV 8-bit hue range
+
+
+@dataclass(frozen=True)
+class GloveConfig:
+    """Thresholds of the glove detector (8-bit HSV, OpenCV hue units of 2 degrees)."""
+    s_min: int = 130                       # saturation of a marker's core pixels
+    v_min: int = 50                        # value of a marker's core pixels
+    soft_s: tuple[int, int] = (95, 215)    # saturation ramp of the sub-pixel membership weight
+    hue_tol: float | None = None           # core hue tolerance; default 0.42 x the palette's least hue gap
+    min_area_px: int = 4
+    max_radius_px: float = 30.0
+    fill_range: tuple[float, float] = (0.4, 0.98)   # blob area / bounding-box area (disc: 0.785)
+    max_aspect: float = 2.8
+    radius_ratio: tuple[float, float] = (0.45, 1.9)  # blob radius / the hand's reference radius
+    max_hand_extent_m: float = 0.32        # no marker farther than this from the hand's others
+    track_gate_px: float = 25.0            # search radius around last frame's position (plus motion)
+    track_memory_frames: int = 5           # frames a hand's last position is used as a prior
+    min_markers: int = 2                   # fewer markers seen: no detection of that hand
+    z_range_m: tuple[float, float] = (0.2, 3.0)      # depths searched on the right epipolar band
+    max_epipolar_px: float = 2.5
+
+
+def _hue_cv(rgb: tuple[float, float, float]) -> float:
+    return colorsys.rgb_to_hsv(*rgb)[0] * _HUE_PERIOD
+
+
+def _hue_dist(h: np.ndarray, centre: float) -> np.ndarray:
+    d = np.abs(np.asarray(h, np.float32) - centre) % _HUE_PERIOD
+    return np.minimum(d, _HUE_PERIOD - d)
+
+
+class GloveBackend:
+    """Colour-marker glove detector (the default backend for synthetic demonstrations)."""
+
+    name = "glove"
+
+    def __init__(self, config: GloveConfig | None = None,
+                 palettes: dict[str, dict[str, tuple[float, float, float]]] | None = None,
+                 marker_radius_m: float = glove.MARKER_RADIUS_M):
+        self.config = config or GloveConfig()
+        self.marker_radius_m = float(marker_radius_m)
+        palettes = palettes or glove.PALETTES
+        hues = []
+        for hand in HANDS:
+            if hand not in palettes or any(m not in palettes[hand] for m in KEYPOINTS):
+                raise PerceptionError(f"glove palette of hand {hand} must name every marker of {KEYPOINTS}",
+                                      hand=hand, source="glove palette")
+            for m in KEYPOINTS:
+                rgb = palettes[hand][m]
+                if colorsys.rgb_to_hsv(*rgb)[1] < 0.6:
+                    raise PerceptionError(f"marker {m} colour {rgb} is not saturated enough to be detected by hue",
+                                          hand=hand, source="glove palette")
+                hues.append(_hue_cv(rgb))
+        self._hues = np.array(hues).reshape(len(HANDS), N_KEYPOINTS)
+        flat = self._hues.ravel()
+        gaps = np.abs(flat[:, None] - flat[None, :]) % _HUE_PERIOD
+        gaps = np.minimum(gaps, _HUE_PERIOD - gaps) + np.eye(len(flat)) * _HUE_PERIOD
+        least = float(gaps.min())
+        self.hue_tol = float(self.config.hue_tol if self.config.hue_tol is not None else 0.42 * least)
+        if 2 * self.hue_tol >= least:
+            raise PerceptionError(f"hue tolerance {self.hue_tol:.1f} is too wide for the palette's least hue gap "
+                                  f"{least:.1f} (OpenCV units)", source="glove palette")
+        # hue value -> marker class (hand_index * 6 + marker_index), 255 = no marker hue
+        lut = np.full(256, 255, np.uint8)
+        hv = np.arange(_HUE_PERIOD)
+        for k, centre in enumerate(flat):
+            lut[:_HUE_PERIOD][_hue_dist(hv, centre) <= self.hue_tol] = k
+        self._lut = lut
+        self._state: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
+
+    # ----------------------------------------------------------------------- protocol
+    def reset(self) -> None:
+        self._state.clear()
+
+    def detect(self, image: np.ndarray, frame: int, time_s: float = 0.0) -> dict[str, HandDetection]:
+        img = np.ascontiguousarray(image)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise PerceptionError(f"left image must be RGB uint8 (H, W, 3), got {img.dtype} {img.shape}", frame=frame)
+        cfg = self.config
+        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+        core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
+        label = cv2.LUT(hsv[:, :, 0], self._lut)
+        label[core == 0] = 255
+        out: dict[str, HandDetection] = {}
+        for h, hand in enumerate(HANDS):
+            cands = [self._candidates(hsv, label, h * N_KEYPOINTS + m) for m in range(N_KEYPOINTS)]
+            det = self._select(hand, cands, hsv, frame)
+            if det is not None:
+                out[hand] = det
+        return out
+
+    def match_right(self, image: np.ndarray, detection: HandDetection, rig: StereoRig,
+                    frame: int) -> np.ndarray:
+        cfg = self.config
+        h = HANDS.index(detection.hand)
+        kp = detection.keypoints
+        r_left = detection.radius_px if detection.radius_px is not None else np.full(N_KEYPOINTS, 4.0)
+        out = np.full((N_KEYPOINTS, 2), np.nan)
+        seen = np.isfinite(kp).all(axis=1)
+        if not seen.any():
+            return out
+        pad = np.where(np.isfinite(r_left), 2.0 * r_left, 8.0) + 4.0
+        boxes = rig.epipolar_windows(kp, cfg.z_range_m[0], cfg.z_range_m[1], pad)
+        # where the match is expected from the marker's apparent size (a weak prior among candidates)
+        z_guess = rig.focal_px * self.marker_radius_m / np.where(np.isfinite(r_left), r_left, np.nan)
+        guess = np.full((N_KEYPOINTS, 2), np.nan)
+        ok_g = seen & np.isfinite(z_guess)
+        if ok_g.any():
+            guess[ok_g] = rig.project(rig.backproject_left(kp[ok_g], z_guess[ok_g]), "right")
+        for m in np.flatnonzero(seen):
+            x0, y0, x1, y1 = boxes[m]
+            if x0 < 0:
+                continue
+            hsv = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
+            core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
+            label = cv2.LUT(hsv[:, :, 0], self._lut)
+            label[core == 0] = 255
+            cands = self._candidates(hsv, label, h * N_KEYPOINTS + int(m))
+            best, best_score = None, np.inf
+            for c in cands:
+                uv = np.array([[c["x"] + x0, c["y"] + y0]])
+                epi = float(rig.epipolar_distance(kp[m:m + 1], uv)[0])
+                if epi > max(cfg.max_epipolar_px, 0.6 * r_left[m] if np.isfinite(r_left[m]) else 0):
+                    continue
+                size = abs(np.log(max(c["r"], 0.5) / max(r_left[m], 0.5))) if np.isfinite(r_left[m]) else 0.0
+                prior = (np.linalg.norm(uv[0] - guess[m]) / max(8.0, 0.5 * np.linalg.norm(uv[0] - kp[m]))
+                         if np.isfinite(guess[m]).all() else 0.0)
+                score = epi + 3.0 * size + prior
+                if score < best_score:
+                    best, best_score = c, score
+            if best is not None:
+                x, y, _r, _q = self._refine(hsv, best, h * N_KEYPOINTS + int(m))
+                out[m] = (x + x0, y + y0)
+        return out
+
+    # ----------------------------------------------------------------------- internals
+    def _candidates(self, hsv: np.ndarray, label: np.ndarray, k: int) -> list[dict]:
+        """Round blobs of marker class k: binary centroid, radius, fill, component mask (ROI)."""
+        cfg = self.config
+        mask = cv2.compare(label, k, cv2.CMP_EQ)
+        bx, by, bw, bh = cv2.boundingRect(mask)
+        if bw == 0 or bh == 0:
+            return []
+        roi = mask[by:by + bh, bx:bx + bw]
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=8)
+        out = []
+        for j in range(1, n):
+            x, y, w, h, area = stats[j]
+            if area < cfg.min_area_px:
+                continue
+            r_eq = np.sqrt(area / np.pi)
+            if r_eq > cfg.max_radius_px or max(w, h) > 2.6 * cfg.max_radius_px:
+                continue
+            fill = area / float(w * h)
+            aspect = max(w, h) / max(min(w, h), 1)
+            if area >= 12 and (not cfg.fill_range[0] <= fill <= cfg.fill_range[1] or aspect > cfg.max_aspect):
+                continue
+            out.append({"x": cents[j][0] + bx, "y": cents[j][1] + by, "r": r_eq, "area": int(area), "fill": fill,
+                        "box": (x + bx, y + by, w, h), "labels": labels, "j": j, "roi": (bx, by)})
+        return out
+
+    def _refine(self, hsv: np.ndarray, c: dict, k: int) -> tuple[float, float, float, float]:
+        """Sub-pixel centroid and radius of one blob from soft colour membership weights, over the
+        blob dilated by one pixel (anti-aliased rim) and nothing else of that colour."""
+        cfg = self.config
+        x, y, w, h = c["box"]
+        H, W = hsv.shape[:2]
+        x0, y0, x1, y1 = max(x - 2, 0), max(y - 2, 0), min(x + w + 2, W), min(y + h + 2, H)
+        bx, by = c["roi"]
+        lab = c["labels"]
+        comp = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        ly0, lx0 = max(y0 - by, 0), max(x0 - bx, 0)
+        ly1, lx1 = min(y1 - by, lab.shape[0]), min(x1 - bx, lab.shape[1])
+        comp[ly0 + by - y0:ly1 + by - y0, lx0 + bx - x0:lx1 + bx - x0] = (lab[ly0:ly1, lx0:lx1] == c["j"])
+        comp = cv2.dilate(comp, np.ones((3, 3), np.uint8))
+        patch = hsv[y0:y1, x0:x1].astype(np.float32)
+        s_lo, s_hi = cfg.soft_s
+        w_s = np.clip((patch[:, :, 1] - s_lo) / float(s_hi - s_lo), 0.0, 1.0)
+        w_h = _hue_dist(patch[:, :, 0], float(self._hues.ravel()[k])) <= 1.5 * self.hue_tol
+        wgt = w_s * w_h * (patch[:, :, 2] >= 0.5 * cfg.v_min) * comp
+        total = float(wgt.sum())
+        if total <= 0:
+            return c["x"], c["y"], c["r"], 0.0
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        cx = float((wgt * xs).sum() / total)
+        cy = float((wgt * ys).sum() / total)
+        fill_q = float(np.clip(1.0 - abs(c["fill"] - np.pi / 4) / 0.35, 0.0, 1.0)) if c["area"] >= 12 else 0.6
+        return cx, cy, float(np.sqrt(total / np.pi)), fill_q
+
+    def _select(self, hand: str, cands: list[list[dict]], hsv: np.ndarray, frame: int) -> HandDetection | None:
+        """Pick at most one blob per marker: near last frame's track, else near the hand's other
+        markers, with a radius consistent with theirs."""
+        cfg = self.config
+        state = self._state.get(hand)
+        if state is not None and frame - state[0] > cfg.track_memory_frames:
+            state = None
+        all_r = [c["r"] for cs in cands for c in cs]
+        if not all_r:
+            return None
+        if state is not None and np.isfinite(state[2]).any():
+            r_ref = float(np.nanmedian(state[2]))
+        else:
+            unique = [cs[0]["r"] for cs in cands if len(cs) == 1]
+            r_ref = float(np.median(unique if unique else all_r))
+        lo, hi = cfg.radius_ratio
+        cands = [[c for c in cs if lo <= c["r"] / r_ref <= hi] for cs in cands]
+        extent = cfg.max_hand_extent_m / self.marker_radius_m * r_ref
+        chosen: list[dict | None] = [None] * N_KEYPOINTS
+        if state is not None:
+            gap = frame - state[0]
+            gate = cfg.track_gate_px * gap + 2.0 * r_ref
+            for m, cs in enumerate(cands):
+                if cs and np.isfinite(state[1][m]).all():
+                    d = [np.hypot(c["x"] - state[1][m, 0], c["y"] - state[1][m, 1]) for c in cs]
+                    i = int(np.argmin(d))
+                    if d[i] <= gate:
+                        chosen[m] = cs[i]
+        picked = [c for c in chosen if c is not None]
+        if picked:
+            anchor = np.median([[c["x"], c["y"]] for c in picked], axis=0)
+        else:
+            unique = [cs[0] for cs in cands if len(cs) == 1]
+            pool = unique if unique else [c for cs in cands for c in cs]
+            if not pool:
+                return None
+            anchor = np.median([[c["x"], c["y"]] for c in pool], axis=0)
+        for m, cs in enumerate(cands):
+            if chosen[m] is None and cs:
+                d = [np.hypot(c["x"] - anchor[0], c["y"] - anchor[1]) for c in cs]
+                i = int(np.argmin(d))
+                if d[i] <= extent:
+                    chosen[m] = cs[i]
+        pos = np.array([[c["x"], c["y"]] if c is not None else [np.nan, np.nan] for c in chosen])
+        if np.isfinite(pos).all(axis=1).sum() >= 2:  # drop outliers far from the others
+            centre = np.nanmedian(pos, axis=0)
+            far = np.hypot(*(pos - centre).T) > extent
+            for m in np.flatnonzero(far):
+                chosen[m] = None
+        if sum(c is not None for c in chosen) < cfg.min_markers:
+            return None
+        kp = np.full((N_KEYPOINTS, 2), np.nan)
+        radius = np.full(N_KEYPOINTS, np.nan)
+        conf = np.zeros(N_KEYPOINTS)
+        for m, c in enumerate(chosen):
+            if c is None:
+                continue
+            x, y, r, fill_q = self._refine(hsv, c, HANDS.index(hand) * N_KEYPOINTS + m)
+            kp[m] = (x, y)
+            radius[m] = r
+            size_q = min(r / r_ref, r_ref / r) if r > 0 else 0.0
+            conf[m] = float(np.clip(size_q * (0.5 + 0.5 * fill_q), 0.0, 1.0))
+        self._state[hand] = (frame, kp.copy(), radius.copy())
+        return HandDetection(hand, kp, conf, 1.0, radius)
