@@ -4,9 +4,12 @@
 # shut (R). 10 keyframes, motion mask R R L R L L L L L R as the paper's example.
 #
 # Frames (world/objects/drawer.py): the drawer slides along the cabinet body's +x; the bar handle
-# (along the body's y, 24 mm tall) stands 32 mm in front of the +x face; "drawer/handle" is the
-# bar's centre, "drawer/inner" the tray floor centre, both with the body's axes. The cabinet stands
-# at yaw -90 deg, so its front (+x) faces the right arm (world -y) and the drawer opens toward it.
+# (along the body's y, 24 mm tall) stands 32 mm in front of the +x face at half the cabinet's
+# height; "drawer/handle" is the bar's centre, "drawer/inner" the tray floor centre (both move with
+# the drawer), "drawer/top" the centre of the cabinet's top face, all with the body's axes. The
+# cabinet stands at yaw -90 deg, so its front (+x) faces the right arm (world -y) and the drawer
+# opens toward it. The cabinets are 12.5-14 cm tall: the vertically opening jaws that pinch the bar
+# reach 53 mm below it, so the bar must stand >= 6 cm above the table.
 # Units: metres, degrees; sizes in cm.
 name: pull_drawer
 description: >-
@@ -48,13 +51,13 @@ placement:
         - {xy: [0.16, 0.12], yaw_deg: -90}
         - {xy: [0.10, 0.14], yaw_deg: -90}
       valid_area: {x: [0.08, 0.18], y: [0.10, 0.16]}
-    item:
-      teach: {xy: [-0.15, 0.17], yaw_deg: 0}
+    item:  # far enough toward the camera that the carry's straight line clears the cabinet
+      teach: {xy: [-0.21, 0.15], yaw_deg: 0}
       grid:
-        - {xy: [-0.15, 0.17], yaw_deg: 0}
-        - {xy: [-0.11, 0.20], yaw_deg: 0}
-        - {xy: [-0.19, 0.14], yaw_deg: 0}
-      valid_area: {x: [-0.21, -0.09], y: [0.12, 0.22]}
+        - {xy: [-0.21, 0.15], yaw_deg: 0}
+        - {xy: [-0.18, 0.18], yaw_deg: 0}
+        - {xy: [-0.24, 0.12], yaw_deg: 0}
+      valid_area: {x: [-0.26, -0.16], y: [0.10, 0.20]}
 
 augmentation:
   multiplier: 100
@@ -112,14 +115,18 @@ substeps:
 
 keyframes: {count: 10}
 
-# Keyposes of the teaching instances (gray_wooden_drawer 26 x 20 x 10, vaseline_box 7.5 x 6 x 4).
+# Keyposes of the teaching instances (gray_wooden_drawer 26 x 20 x 13, vaseline_box 7.5 x 6 x 4).
 # Drawer frames have the cabinet's axes: +x out of the front (world -y here), z up. The right hand
-# pinches the bar with the jaws opening vertically, approaching along the body's -x; the left hand
-# presses the cabinet top with open fingers (fingertips 4 mm below the top: TCP at H + 16 mm) and
-# drops the object from 5 mm above the cabinet's top (1.6 cm above the tray walls) over the part
-# of the tray pulled out of the cabinet (handle + 19 mm along x once the drawer is out 0.13 m); it
-# carries the object high first, so the straight path from the grasp clears the cabinet. The left
-# jaw points along world -y (away from that arm's base), keeping its wrist mid-range.
+# pinches the bar with the jaws opening vertically, approaching along the body's -x (the lower
+# finger stays 1 cm above the table), and holds it from the grasp to the end; the left hand
+# presses the cabinet top with open fingers (fingertips 4 mm below the top: TCP at top + 16 mm)
+# and drops the object, its length along the tray's width, 5.5 cm above the bar's height (2-4 mm
+# either side of the tray walls' top edge) over the part of the tray pulled out of the cabinet
+# (handle + 19 mm along x once the drawer is out 0.13 m). It carries the object 34 cm above the
+# bar first: the straight line from the grasp then passes above the cabinet's corner, the object
+# >= 4 cm clear of it at the teaching placement (a carry 21 cm up drags the object across the top
+# and the cabinet with it). The left jaw points along world -y (away from that arm's base), keeping its
+# wrist mid-range.
 teaching:
   fps: 20
   hold_s: 0.6
@@ -134,11 +141,11 @@ teaching:
     - {t: 6.8, R: {ref: drawer/handle, pos: [0.13, 0, 0], approach: [-1, 0, 0], jaw: [0, 0, -1], grip: closed}}
     # 5 L pre-grasp high above the object (leaving the cabinet top steeply upward)
     - {t: 8.8, L: {ref: item, pos: [0, 0, 0.25], approach: [0, 0, -1], jaw: [0, -1, 0], grip: open}}
-    # 6 L grasp across the object's width, fingertips 1.5 cm above the table
+    # 6 L grasp across the object's width, fingertips 5 mm above the table
     - {t: 10.3, L: {ref: item, pos: [0, 0, 0.025], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
-    # 7 L carry it high over the open drawer
-    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.30], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
-    # 8 L lower and release it just above the tray walls
+    # 7 L carry it high over the open part of the tray
+    - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.34], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
+    # 8 L lower it to the tray walls' height and let go
     - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 9 L stabilise the cabinet again
     - {t: 16.3, L: {ref: drawer/top, pos: [-0.03, 0, 0.016], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}

@@ -4,9 +4,9 @@
 # with the other pen. 12 keyframes, six substeps.
 #
 # Frames (world/objects/pen_cup.py): a pen lies along its body's x, its axis d/2 above the table;
-# "cup/mouth" is the centre of the cup's rim. Each hand grasps its pen from above 3 cm from the
+# "cup/mouth" is the centre of the cup's rim. Each hand grasps its pen from above 4.5 cm from the
 # middle toward the pen's +x end, jaws across the pen; turning the hand 90 deg about the jaw axis
-# then holds the pen upright, +x end up, with its other end 3 cm + half a length below the TCP.
+# then holds the pen upright, +x end up, with its other end 4.5 cm + half a length below the TCP.
 # Units: metres, degrees.
 name: reorient_pen
 description: >-
@@ -114,40 +114,48 @@ keyframes: {count: 12}
 
 # Keyposes of the teaching instances (marker_pen 14 x 1.6, whiteboard_marker 13.5 x 1.7, cup
 # 10 x 8). Grasp: TCP 2.1 cm above the table (fingertips 1 mm above it), so the pen's axis runs
-# 2.1 cm - d/2 (~1.3 cm) ahead of the TCP along the approach. Upright, each hand points
-# horizontally across the table from its own side (L along world -y, R along +y), its jaws along
-# world x (jaw x approach = up puts each pen's +x end up): the pens stand ~1.5 cm either side of
-# the cup's axis along y, and the fingers of each hand lie beside its own pen (along x), never
-# between the two pens. The hands let go with the fingers 2 cm above the rim (the pen's lower end
-# ~3 cm above the cup floor) and back off along their approach axes, toward their own sides.
+# 2.1 cm - d/2 (~1.3 cm) ahead of the TCP along the approach once upright. Upright, both hands
+# point horizontally away from the camera, turned 20 deg toward +y (approach [0.94, 0.34, 0]);
+# jaw x approach = up puts each pen's +x end up. The pens stand 1.5 cm either side of the cup's
+# axis along x: the left one on the far side, the right one on the near side, so the right hand's
+# fingertips stop 1.5 cm short of the first pen and its jaws, opening across x, open beside its
+# own pen, not toward the first one (jaws opening toward it knock it over). The hands let go with
+# the gripper body 1 cm above the rim (pen's lower end 1.5-2.5 cm above the cup floor); the left
+# hand then parks high over its own side. (The 20 deg turn keeps the left wrist off its joint
+# limit on the way down; straight +x puts wrist 2 at 175 deg, the limit.)
 teaching:
   fps: 20
   hold_s: 0.5
   keyframes:
     # 1 L above the pen, over the grasp point
-    - {t: 1.5, L: {ref: pen_l, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: open}}
+    - {t: 1.5, L: {ref: pen_l, pos: [0.045, 0, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: open}}
     # 2 L grasp it across
-    - {t: 3.0, L: {ref: pen_l, pos: [0.03, 0, 0.021], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
+    - {t: 3.0, L: {ref: pen_l, pos: [0.045, 0, 0.021], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
     # 3 L lift it 10 cm
-    - {t: 4.5, L: {ref: pen_l, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
-    # 4 L upright above the cup, the pen's lower end 3 cm above the rim
-    - {t: 6.5, L: {ref: cup/mouth, pos: [0, 0.028, 0.13], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: closed}}
+    - {t: 4.5, L: {ref: pen_l, pos: [0.045, 0, 0.12], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
+    # 4 L upright above the far half of the cup, the pen's lower end ~3 cm above the rim
+    - {t: 6.5, L: {ref: cup/mouth, pos: [0.0028, -0.0044, 0.15], approach: [0.94, 0.34, 0], jaw: [0.34, -0.94, 0],
+                   grip: closed}}
     # 5 L lower it into the cup and let go
-    - {t: 8.0, L: {ref: cup/mouth, pos: [0, 0.028, 0.03], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: open}}
-    # 6 L back off toward its own side, out of the right hand's way
-    - {t: 9.5, L: {ref: cup/mouth, pos: [0, 0.15, 0.12], approach: [0, -1, 0], jaw: [-1, 0, 0], grip: open}}
+    - {t: 8.0, L: {ref: cup/mouth, pos: [0.0028, -0.0044, 0.04], approach: [0.94, 0.34, 0], jaw: [0.34, -0.94, 0],
+                   grip: open}}
+    # 6 L park high over its own side, out of the right hand's way
+    - {t: 10.0, L: {ref: cup/mouth, pos: [-0.05, 0.20, 0.12], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 7 R above the other pen
-    - {t: 11.5, R: {ref: pen_r, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: open}}
+    - {t: 12.0, R: {ref: pen_r, pos: [0.045, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: open}}
     # 8 R grasp it across
-    - {t: 13.0, R: {ref: pen_r, pos: [0.03, 0, 0.021], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
+    - {t: 13.5, R: {ref: pen_r, pos: [0.045, 0, 0.021], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
     # 9 R lift it 10 cm
-    - {t: 14.5, R: {ref: pen_r, pos: [0.03, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
-    # 10 R upright above the cup
-    - {t: 16.5, R: {ref: cup/mouth, pos: [0, -0.028, 0.13], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: closed}}
-    # 11 R lower it into the cup beside the first pen and let go
-    - {t: 18.0, R: {ref: cup/mouth, pos: [0, -0.028, 0.03], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: open}}
-    # 12 R back off toward its own side
-    - {t: 19.5, R: {ref: cup/mouth, pos: [0, -0.15, 0.12], approach: [0, 1, 0], jaw: [-1, 0, 0], grip: open}}
+    - {t: 15.0, R: {ref: pen_r, pos: [0.045, 0, 0.12], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}}
+    # 10 R upright above the near half of the cup
+    - {t: 17.0, R: {ref: cup/mouth, pos: [-0.0272, -0.0044, 0.15], approach: [0.94, 0.34, 0], jaw: [-0.34, 0.94, 0],
+                    grip: closed}}
+    # 11 R lower it into the cup in front of the first pen and let go
+    - {t: 18.5, R: {ref: cup/mouth, pos: [-0.0272, -0.0044, 0.04], approach: [0.94, 0.34, 0], jaw: [-0.34, 0.94, 0],
+                    grip: open}}
+    # 12 R back off toward the camera and its own side
+    - {t: 20.0, R: {ref: cup/mouth, pos: [-0.14, -0.08, 0.12], approach: [0.94, 0.34, 0], jaw: [-0.34, 0.94, 0],
+                    grip: open}}
 
 evaluation:
   trials_per_combination: 3   # 3 per (pen, pen, cup) combination: 3 x 2 x 2 x 1 = 12 trials

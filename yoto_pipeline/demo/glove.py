@@ -4,8 +4,26 @@
 Markers: the wrist and the five fingertips, in the order of MARKERS. The palettes are chosen so
 that every marker differs from every other (and from the scene's table, floor and robot greys) in
 hue, so a detector can classify pixels by hue alone. Colours are RGB in [0, 1].
+
+Hand -> TCP convention (one matrix for both hands)
+--------------------------------------------------
+Algorithm 1 of the paper (alg1_rotation below) takes the wrist, index-tip and ring-tip markers:
+y = the mid line of wrist->index and wrist->ring, z = cross(index - wrist, ring - wrist), x = y x z;
+the rotation has columns [x, y, z]. For a right hand z points out of the palm, for a left hand out
+of the back of the hand (the same formula on a mirrored hand). The gripper (TCP) rotation is
+
+    R_world_tcp = alg1_rotation(wrist, index, ring) @ HAND_TO_TCP        (both hands)
+
+that is: TCP approach (z) = Alg.1 y (wrist -> fingers), TCP jaw axis (y) = Alg.1 z, TCP x = -Alg.1 x.
+The TCP position is the mean of the five fingertips (tcp_position). The synthetic renderer
+(demo/hand_model.py) lays the fingertips out so that both hold EXACTLY for the teaching's TCP poses
+of either hand: the index and ring tips sit at the same jaw coordinate, spread along the TCP's -x /
++x, and the wrist lies on the approach line behind their midpoint. Its right hand's palm faces +jaw
+and its left hand (mirrored) faces -jaw, so that both palms face the grasped object.
 """
 from __future__ import annotations
+
+import numpy as np
 
 MARKERS = ("wrist", "thumb_tip", "index_tip", "middle_tip", "ring_tip", "pinky_tip")
 FINGERTIPS = MARKERS[1:]
@@ -30,12 +48,32 @@ PALETTES: dict[str, dict[str, tuple[float, float, float]]] = {
     },
 }
 GLOVE_BASE_RGB = (0.93, 0.93, 0.90)  # the glove fabric: near-white, low saturation
+SLEEVE_RGB = (0.16, 0.18, 0.24)      # the teacher's sleeves: dark, low saturation
 MARKER_RADIUS_M = 0.011
 
-# Hand frame -> gripper (TCP) frame. Algorithm 1 of the paper gives, from wrist, index tip and ring
-# tip, a frame whose y is the wrist-to-fingers mid line and z the palm normal. The teacher's hand
-# maps onto the gripper as: TCP approach (z) = finger direction (Alg.1 y); TCP jaw axis (y) = palm
-# normal (Alg.1 z); TCP x = -Alg.1 x. So R_world_tcp = R_world_alg1 @ HAND_TO_TCP. The renderer
-# poses the hand so that this holds exactly (with the chirality-dependent sign of the palm normal
-# folded in), and the mean of the five fingertips is the TCP position.
+# Hand frame (Alg. 1) -> gripper (TCP) frame, for both hands: columns are the TCP axes in Alg. 1
+# coordinates (x_tcp = -x_alg, y_tcp = z_alg, z_tcp = y_alg). R_world_tcp = R_world_alg1 @ HAND_TO_TCP.
 HAND_TO_TCP = ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0))
+
+
+def alg1_rotation(wrist, index_tip, ring_tip) -> np.ndarray:
+    """Paper Alg. 1: the hand rotation (columns x, y, z) from three markers (world or camera)."""
+    w, i, r = (np.asarray(p, float) for p in (wrist, index_tip, ring_tip))
+    l_iw, l_rw = i - w, r - w
+    z = np.cross(l_iw, l_rw)
+    z = z / (np.linalg.norm(z) + 1e-12)
+    y = (l_iw + l_rw) / 2.0
+    y = y / (np.linalg.norm(y) + 1e-12)
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])
+
+
+def tcp_rotation(wrist, index_tip, ring_tip) -> np.ndarray:
+    """The TCP-equivalent rotation of a hand (either chirality): alg1_rotation @ HAND_TO_TCP."""
+    return alg1_rotation(wrist, index_tip, ring_tip) @ np.asarray(HAND_TO_TCP)
+
+
+def tcp_position(fingertips) -> np.ndarray:
+    """The TCP-equivalent position: the mean of the five fingertips ((5, 3) in FINGERTIPS order)."""
+    tips = np.asarray(fingertips, float)
+    return tips.reshape(-1, 3).mean(axis=0)

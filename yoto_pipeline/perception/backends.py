@@ -62,9 +62,10 @@ class HandBackend(Protocol):
     def detect(self, image: np.ndarray, frame: int, time_s: float) -> dict[str, HandDetection]: ...
 
     def match_right(self, image: np.ndarray, detection: HandDetection, rig: "StereoRig",
-                    frame: int) -> np.ndarray | None:
-        """(6, 2) right-image pixels of the detection's keypoints (NaN where not matched), or None
-        when this backend cannot match in the right image (the tracker then uses local SGBM)."""
+                    frame: int) -> HandDetection | None:
+        """The detection's keypoints found again in the right image (a HandDetection in right-image
+        pixels, NaN where not matched), or None when this backend cannot match in the right image
+        (the tracker then measures depth at the keypoints by local SGBM)."""
         ...
 
 

@@ -119,48 +119,68 @@ class GloveBackend:
         return out
 
     def match_right(self, image: np.ndarray, detection: HandDetection, rig: StereoRig,
-                    frame: int) -> np.ndarray:
+                    frame: int) -> HandDetection:
+        """The same markers in the right image: per marker seen on the left, the blob of its colour
+        in the window around its epipolar segment (depths z_range_m) that lies on the epipolar line
+        and agrees best in size (and with the depth the marker's apparent size suggests)."""
         cfg = self.config
         h = HANDS.index(detection.hand)
         kp = detection.keypoints
-        r_left = detection.radius_px if detection.radius_px is not None else np.full(N_KEYPOINTS, 4.0)
+        r_left = detection.radius_px if detection.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
         out = np.full((N_KEYPOINTS, 2), np.nan)
+        radius = np.full(N_KEYPOINTS, np.nan)
+        conf = np.zeros(N_KEYPOINTS)
         seen = np.isfinite(kp).all(axis=1)
         if not seen.any():
-            return out
+            return HandDetection(detection.hand, out, conf, detection.chirality_score, radius)
         pad = np.where(np.isfinite(r_left), 2.0 * r_left, 8.0) + 4.0
         boxes = rig.epipolar_windows(kp, cfg.z_range_m[0], cfg.z_range_m[1], pad)
         # where the match is expected from the marker's apparent size (a weak prior among candidates)
-        z_guess = rig.focal_px * self.marker_radius_m / np.where(np.isfinite(r_left), r_left, np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z_guess = rig.focal_px * self.marker_radius_m / r_left
         guess = np.full((N_KEYPOINTS, 2), np.nan)
-        ok_g = seen & np.isfinite(z_guess)
+        ok_g = seen & np.isfinite(z_guess) & (z_guess > 0)
         if ok_g.any():
             guess[ok_g] = rig.project(rig.backproject_left(kp[ok_g], z_guess[ok_g]), "right")
         for m in np.flatnonzero(seen):
             x0, y0, x1, y1 = boxes[m]
             if x0 < 0:
                 continue
+            k = h * N_KEYPOINTS + int(m)
             hsv = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
             core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
             label = cv2.LUT(hsv[:, :, 0], self._lut)
             label[core == 0] = 255
-            cands = self._candidates(hsv, label, h * N_KEYPOINTS + int(m))
-            best, best_score = None, np.inf
-            for c in cands:
-                uv = np.array([[c["x"] + x0, c["y"] + y0]])
-                epi = float(rig.epipolar_distance(kp[m:m + 1], uv)[0])
-                if epi > max(cfg.max_epipolar_px, 0.6 * r_left[m] if np.isfinite(r_left[m]) else 0):
-                    continue
-                size = abs(np.log(max(c["r"], 0.5) / max(r_left[m], 0.5))) if np.isfinite(r_left[m]) else 0.0
-                prior = (np.linalg.norm(uv[0] - guess[m]) / max(8.0, 0.5 * np.linalg.norm(uv[0] - kp[m]))
-                         if np.isfinite(guess[m]).all() else 0.0)
-                score = epi + 3.0 * size + prior
-                if score < best_score:
-                    best, best_score = c, score
-            if best is not None:
-                x, y, _r, _q = self._refine(hsv, best, h * N_KEYPOINTS + int(m))
-                out[m] = (x + x0, y + y0)
-        return out
+            cands = self._candidates(hsv, label, k)
+            if not cands:
+                continue
+            uv = np.array([[c["x"] + x0, c["y"] + y0] for c in cands])
+            epi = rig.epipolar_distance(np.repeat(kp[m:m + 1], len(cands), axis=0), uv)
+            r_c = np.array([c["r"] for c in cands])
+            rl = r_left[m] if np.isfinite(r_left[m]) else np.median(r_c)
+            size = np.abs(np.log(np.maximum(r_c, 0.5) / max(rl, 0.5)))
+            prior = (np.linalg.norm(uv - guess[m], axis=1) / max(8.0, 0.5 * float(np.linalg.norm(uv[0] - kp[m])))
+                     if np.isfinite(guess[m]).all() else np.zeros(len(cands)))
+            score = epi + 3.0 * size + prior
+            score[epi > max(cfg.max_epipolar_px, 0.6 * rl)] = np.inf
+            i = int(np.argmin(score))
+            if not np.isfinite(score[i]):
+                continue
+            x, y, r, r_area, fill_q = self._refine(hsv, cands[i], k)
+            out[m] = (x + x0, y + y0)
+            radius[m] = r
+            conf[m] = self._confidence(r, r_area, fill_q, rl)
+        return HandDetection(detection.hand, out, conf, detection.chirality_score, radius)
+
+    @staticmethod
+    def _confidence(r: float, r_area: float, fill_q: float, r_ref: float) -> float:
+        """1 for a whole round blob of the expected size; lower when cut by an occluder (its area
+        radius falls below its extent radius) or of a size unlike the hand's other markers."""
+        if r <= 0 or r_area <= 0:
+            return 0.0
+        occ_q = min(r_area / r, r / r_area)
+        size_q = min(r / r_ref, r_ref / r) if r_ref > 0 else 1.0
+        return float(np.clip(occ_q ** 2 * np.sqrt(size_q) * (0.7 + 0.3 * fill_q), 0.0, 1.0))
 
     # ----------------------------------------------------------------------- internals
     def _candidates(self, hsv: np.ndarray, label: np.ndarray, k: int) -> list[dict]:
@@ -188,7 +208,7 @@ class GloveBackend:
                         "box": (x + bx, y + by, w, h), "labels": labels, "j": j, "roi": (bx, by)})
         return out
 
-    def _refine(self, hsv: np.ndarray, c: dict, k: int) -> tuple[float, float, float, float]:
+    def _refine(self, hsv: np.ndarray, c: dict, k: int) -> tuple[float, float, float, float, float]:
         """Sub-pixel centroid and radius of one blob from soft colour membership weights, over the
         blob dilated by one pixel (anti-aliased rim) and nothing else of that colour."""
         cfg = self.config
@@ -204,17 +224,23 @@ class GloveBackend:
         comp = cv2.dilate(comp, np.ones((3, 3), np.uint8))
         patch = hsv[y0:y1, x0:x1].astype(np.float32)
         s_lo, s_hi = cfg.soft_s
-        w_s = np.clip((patch[:, :, 1] - s_lo) / float(s_hi - s_lo), 0.0, 1.0)
+        w_s = np.clip((patch[:, :, 1] - s_lo) * (1.0 / float(s_hi - s_lo)), 0.0, 1.0)
         w_h = _hue_dist(patch[:, :, 0], float(self._hues.ravel()[k])) <= 1.5 * self.hue_tol
-        wgt = w_s * w_h * (patch[:, :, 2] >= 0.5 * cfg.v_min) * comp
-        total = float(wgt.sum())
+        wgt = (w_s * (w_h & (patch[:, :, 2] >= 0.5 * cfg.v_min) & (comp > 0))).astype(np.float32)
+        mom = cv2.moments(wgt)
+        total = mom["m00"]
         if total <= 0:
-            return c["x"], c["y"], c["r"], 0.0
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        cx = float((wgt * xs).sum() / total)
-        cy = float((wgt * ys).sum() / total)
+            return c["x"], c["y"], c["r"], c["r"], 0.0
+        cx = mom["m10"] / total + x0
+        cy = mom["m01"] / total + y0
+        # radius from the larger second moment (a uniform disc has variance r^2 / 4 along any axis):
+        # a disc cut by an occluding edge keeps its full extent along the cut, unlike its area
+        sxx, syy, sxy = mom["mu20"] / total, mom["mu02"] / total, mom["mu11"] / total
+        lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy ** 2)
+        r = float(2.0 * np.sqrt(max(lam - 1.0 / 12.0, 0.0)))
+        r_area = float(np.sqrt(total / np.pi))
         fill_q = float(np.clip(1.0 - abs(c["fill"] - np.pi / 4) / 0.35, 0.0, 1.0)) if c["area"] >= 12 else 0.6
-        return cx, cy, float(np.sqrt(total / np.pi)), fill_q
+        return float(cx), float(cy), r, r_area, fill_q
 
     def _select(self, hand: str, cands: list[list[dict]], hsv: np.ndarray, frame: int) -> HandDetection | None:
         """Pick at most one blob per marker: near last frame's track, else near the hand's other
@@ -273,10 +299,9 @@ class GloveBackend:
         for m, c in enumerate(chosen):
             if c is None:
                 continue
-            x, y, r, fill_q = self._refine(hsv, c, HANDS.index(hand) * N_KEYPOINTS + m)
+            x, y, r, r_area, fill_q = self._refine(hsv, c, HANDS.index(hand) * N_KEYPOINTS + m)
             kp[m] = (x, y)
             radius[m] = r
-            size_q = min(r / r_ref, r_ref / r) if r > 0 else 0.0
-            conf[m] = float(np.clip(size_q * (0.5 + 0.5 * fill_q), 0.0, 1.0))
+            conf[m] = self._confidence(r, r_area, fill_q, r_ref)
         self._state[hand] = (frame, kp.copy(), radius.copy())
         return HandDetection(hand, kp, conf, 1.0, radius)

@@ -41,18 +41,24 @@ class DepthWindow:
     """StereoSGBM result on one window of the rectified left image.
 
     x0, y0: the window's top-left pixel in rectified-left coordinates; rgb: (h, w, 3) rectified left
-    pixels; disparity: (h, w) float32 pixels, NaN where SGBM gave none; points_world: (h, w, 3),
-    NaN where no disparity.
+    pixels; disparity: (h, w) float32 pixels, NaN where SGBM gave none. points_world(mask) lifts the
+    chosen pixels only.
     """
     x0: int
     y0: int
     rgb: np.ndarray
     disparity: np.ndarray
-    points_world: np.ndarray
+    rig: "StereoRig"
 
     @property
     def valid(self) -> np.ndarray:
         return np.isfinite(self.disparity)
+
+    def points_world(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """(N, 3) world points of the window pixels in mask (default: every valid pixel), row-major."""
+        m = self.valid if mask is None else (np.asarray(mask, bool) & self.valid)
+        ys, xs = np.nonzero(m)
+        return self.rig.rectified_to_world(xs + self.x0, ys + self.y0, self.disparity[ys, xs])
 
 
 class StereoRig:
@@ -202,6 +208,14 @@ class StereoRig:
                 out[i] = (x0, y0, x1, y1)
         return out
 
+    def rectified_to_world(self, x: np.ndarray, y: np.ndarray, disparity: np.ndarray) -> np.ndarray:
+        """World points (N, 3) of rectified-left pixels (x, y) with disparities (px)."""
+        x, y, d = (np.asarray(v, float).ravel() for v in (x, y, disparity))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = self.f_rect * self.b_rect / d
+        p_rect = np.column_stack([(x - self.c_rect[0]) * z / self.f_rect, (y - self.c_rect[1]) * z / self.f_rect, z])
+        return self.camera_to_world(p_rect @ self.R_rect)  # rectified-left -> left camera: R_rect^T p
+
     def disparity_range(self, z_min: float, z_max: float) -> tuple[float, float]:
         """Rectified disparity interval (px) of depths [z_min, z_max] (m)."""
         return self.f_rect * self.b_rect / z_max, self.f_rect * self.b_rect / z_min
@@ -289,13 +303,7 @@ class StereoRig:
         raw = raw[:, margin:].astype(np.float32) / 16.0
         disp = np.where(raw > 0, raw + shift, np.nan).astype(np.float32)
         disp[(disp < d_lo) | (disp > d_hi)] = np.nan
-        ys, xs = np.mgrid[y0:y1, x0:x1].astype(np.float64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = self.f_rect * self.b_rect / disp
-        p_rect = np.stack([(xs - self.c_rect[0]) * z / self.f_rect, (ys - self.c_rect[1]) * z / self.f_rect, z], -1)
-        p_cam = p_rect @ self.R_rect  # rectified-left -> left camera (R_rect maps left to rectified)
-        pts = self.camera_to_world(p_cam.reshape(-1, 3)).reshape(p_cam.shape)
-        return DepthWindow(x0, y0, lw[:, margin:], disp, pts)
+        return DepthWindow(x0, y0, np.ascontiguousarray(lw[:, margin:]), disp, self)
 
     def keypoint_points(self, left: np.ndarray, right: np.ndarray, uv_left: np.ndarray, z_min: float,
                         z_max: float, radius_px: float = 3.0, params: SGBMParams | None = None) -> np.ndarray:
@@ -316,8 +324,5 @@ class StereoRig:
             near = ((xs - rect[i, 0]) ** 2 + (ys - rect[i, 1]) ** 2 <= radius_px ** 2) & win.valid
             if near.any():
                 d = float(np.median(win.disparity[near]))
-                z = self.f_rect * self.b_rect / d
-                p_rect = np.array([(rect[i, 0] - self.c_rect[0]) * z / self.f_rect,
-                                   (rect[i, 1] - self.c_rect[1]) * z / self.f_rect, z])
-                out[i] = self.camera_to_world(p_rect @ self.R_rect)
+                out[i] = self.rectified_to_world(rect[i, :1], rect[i, 1:], np.array([d]))[0]
         return out

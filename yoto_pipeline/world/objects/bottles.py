@@ -16,9 +16,12 @@ capped_bottle (H x D, H = height of the closed bottle to the cap top)
 water_bottle (H x D, H = height to the mouth rim)
     A hollow bottle: a floor disc, a wall of N_WALL flat plates, a conical shoulder of tilted
     plates and a neck of plates around the mouth (inner diameter mouth_diameter_cm). It holds
-    `particles` free spheres of radius particle_radius_m (condim 1, water density), bodies
+    `particles` loose spheres of radius particle_radius_m (condim 1, water density), bodies
     "<obj>/water_000" ..., stacked on a hexagonal lattice above the floor; they are frictionless
-    (priority above every other geom, so all their contacts are condim 1). The instance mass is
+    (priority above every other geom, so all their contacts are condim 1). A frictionless sphere
+    feels no torque, so each particle translates only: three world slides "<particle>/x|y|z"
+    instead of a free joint (3 dofs, not 6: the Newton solver steps the 40-particle pour scene
+    about twice as fast, with the same motion). The instance mass is
     the empty bottle's; the water adds its own. ObjectXml.container is the bottle's interior (a
     cylinder from the floor to the mouth), for particles_in predicates. The shoulder is a long
     22 deg cone and the mouth at least MIN_MOUTH_PARTICLES particle diameters wide, so that tilting

@@ -1,0 +1,567 @@
+"""hand_tracks: per frame and hand, 2D keypoints, the stereo-lifted 3D centre, the orientation
+(paper Alg. 1), the open/closed state from contact, and a monocular-only centre for comparison.
+
+track_hands(raw, backend, objects) runs one pass over the video:
+- the backend detects keypoints in the LEFT image (chirality and confidence come from it);
+- the right image is used only in small windows: the backend's own right-view match (the glove:
+  the same colours on the epipolar band) triangulated with cv2.triangulatePoints, or local
+  StereoSGBM at the keypoints for a backend that cannot match;
+- lifted markers are checked: reprojection error, and for markers of known size the apparent radius
+  against the depth (a blob far larger than a marker at that depth is not one, a much smaller one
+  is cut by an occluder and lifts badly);
+- markers not lifted in a frame are filled from the nearest frames where they were, carried by the
+  rigid motion (Kabsch) of the markers seen in both; the centre is the mean of the five fingertips,
+  the orientation Alg. 1 on wrist, index and ring tip, then glove.HAND_TO_TCP;
+- contact (contact.py) decides open/closed where needed;
+- short gaps are interpolated (linear, rotations along the geodesic) and marked; longer ones stay
+  NaN and are reported as dropouts with their frame range.
+The monocular centre uses the left image alone: depth from the markers' apparent radius
+(f * MARKER_RADIUS_M / r_px) or, for bare hands, from the apparent wrist-to-middle-tip span.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..world.camera import StereoCalibration
+from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, RING_TIP, WRIST, HandBackend,
+                       HandDetection, check_detection, make_backend)
+from .contact import (ContactConfig, GripHysteresis, fingertip_distances, near_objects, object_clouds,
+                      object_points_near_hand, remove_short_runs)
+from .errors import PerceptionError
+from .hand_pose import slerp_rotations, tcp_rotation
+from .stereo import StereoRig
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..demo.ingest import RawVideo
+
+SCHEMA = "yoto.hand_tracks/1"
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    z_range_m: tuple[float, float] = (0.2, 3.0)      # depths a hand can be at (m, left optical axis)
+    min_conf_3d: float = 0.55                         # keypoints less certain (either view) are not lifted
+    max_reproj_px: float = 1.5                        # triangulation reprojection error allowed
+    radius_depth_ratio: tuple[float, float] = (0.72, 1.4)  # apparent radius / (f R / z) to lift a marker
+    not_marker_ratio: float = 1.9                     # above: the blob is not a marker at all (2D dropped)
+    min_keypoints: int = 2                            # fewer 2D keypoints left: hand not detected
+    fill_window_s: float = 4.0                        # rigid fill from frames at most this far away
+    max_gap_s: float = 0.5                            # gaps up to this long are interpolated
+    hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
+    sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
+    contact: ContactConfig = field(default_factory=ContactConfig)
+
+
+@dataclass
+class HandTrack:
+    """One hand's arrays over the T frames of a video (world frame, metres).
+
+    keypoints_2d (T, 6, 2) left pixels in glove.MARKERS order, NaN where not seen; confidence
+    (T, 6); chirality (T,) the backend's chirality score (0 where not detected); detected (T,);
+    keypoints_3d (T, 6, 3) stereo-lifted markers, NaN where not lifted; keypoints_filled (T, 6) the
+    markers of keypoints_3d filled by rigid motion from other frames; center_3d (T, 3) stereo centre
+    (mean of the fingertips); center_mono_3d (T, 3) monocular-only centre; rotation (T, 3, 3) TCP-
+    equivalent orientation; grip (T,) 1 closed / 0 open; contact_distance (T, 5) fingertip to object
+    distance (NaN where not measured); interpolated (T,) centre or rotation filled over a short gap.
+    """
+    keypoints_2d: np.ndarray
+    confidence: np.ndarray
+    chirality: np.ndarray
+    detected: np.ndarray
+    keypoints_3d: np.ndarray
+    keypoints_filled: np.ndarray
+    center_3d: np.ndarray
+    center_mono_3d: np.ndarray
+    rotation: np.ndarray
+    grip: np.ndarray
+    contact_distance: np.ndarray
+    interpolated: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> "HandTrack":
+        nan = np.nan
+        return cls(keypoints_2d=np.full((n, N_KEYPOINTS, 2), nan), confidence=np.zeros((n, N_KEYPOINTS)),
+                   chirality=np.zeros(n), detected=np.zeros(n, bool),
+                   keypoints_3d=np.full((n, N_KEYPOINTS, 3), nan), keypoints_filled=np.zeros((n, N_KEYPOINTS), bool),
+                   center_3d=np.full((n, 3), nan), center_mono_3d=np.full((n, 3), nan),
+                   rotation=np.full((n, 3, 3), nan), grip=np.zeros(n, np.int8),
+                   contact_distance=np.full((n, len(FINGERTIP_IDX)), nan), interpolated=np.zeros(n, bool))
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.detected)
+
+    @property
+    def tracked(self) -> np.ndarray:
+        """(T,) frames with a centre and an orientation (measured or interpolated)."""
+        return np.isfinite(self.center_3d).all(axis=1) & np.isfinite(self.rotation).all(axis=(1, 2))
+
+
+_ARRAY_FIELDS = tuple(f.name for f in fields(HandTrack))
+
+
+@dataclass
+class HandTracks:
+    """Both hands' tracks over one video; dropouts: (hand, first_frame, last_frame) of every gap
+    too long to interpolate (inclusive frame range)."""
+    fps: float
+    n_frames: int
+    hands: dict[str, HandTrack]
+    dropouts: list[tuple[str, int, int]]
+    backend: str = "glove"
+    markers: tuple[str, ...] = KEYPOINTS
+
+    def __getitem__(self, hand: str) -> HandTrack:
+        if hand not in self.hands:
+            raise PerceptionError(f"no track for hand {hand!r}; hands are {sorted(self.hands)}", hand=str(hand))
+        return self.hands[hand]
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.n_frames) / self.fps
+
+    def summary(self) -> str:
+        lines = []
+        for hand, tr in self.hands.items():
+            lines.append(f"hand {hand}: detected {int(tr.detected.sum())}/{self.n_frames} frames, tracked "
+                         f"{int(tr.tracked.sum())}, interpolated {int(tr.interpolated.sum())}, closed "
+                         f"{int(tr.grip.sum())}")
+        for hand, a, b in self.dropouts:
+            lines.append(f"dropout: hand {hand}, frames {a}-{b} ({(b - a + 1) / self.fps:.2f} s) not tracked")
+        return "\n".join(lines)
+
+    # ----------------------------------------------------------------------- zarr (format 2)
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write as a zarr group (format 2) through a temporary sibling renamed into place."""
+        import zarr
+
+        target = Path(path)
+        tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        try:
+            root = zarr.open_group(str(tmp), mode="w", zarr_format=2)
+            root.attrs.update({"schema": SCHEMA, "fps": float(self.fps), "n_frames": int(self.n_frames),
+                               "backend": self.backend, "markers": list(self.markers), "hands": list(self.hands),
+                               "dropouts": [[h, int(a), int(b)] for h, a, b in self.dropouts]})
+            for hand, tr in self.hands.items():
+                g = root.create_group(hand)
+                for name in _ARRAY_FIELDS:
+                    arr = np.ascontiguousarray(getattr(tr, name))
+                    if arr.dtype == bool:
+                        arr = arr.astype(np.uint8)
+                    g.create_array(name, data=arr, chunks=arr.shape or "auto")
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            if target.exists():
+                os.replace(target, old)
+            os.replace(tmp, target)
+            if old.exists():
+                shutil.rmtree(old)
+        except OSError as exc:
+            raise PerceptionError(f"cannot write hand tracks: {exc}", source=str(target)) from exc
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "HandTracks":
+        import zarr
+
+        src = Path(path)
+        if not src.exists():
+            raise PerceptionError("no hand tracks here", source=str(src))
+        try:
+            root = zarr.open_group(str(src), mode="r", zarr_format=2)
+        except Exception as exc:  # zarr raises several types for a foreign folder
+            raise PerceptionError(f"not a zarr format-2 group: {exc}", source=str(src)) from exc
+        attrs = dict(root.attrs)
+        if attrs.get("schema") != SCHEMA:
+            raise PerceptionError(f"attribute schema is {attrs.get('schema')!r}; expected {SCHEMA!r}", source=str(src))
+        for key in ("fps", "n_frames", "hands", "dropouts"):
+            if key not in attrs:
+                raise PerceptionError(f"attribute {key!r} missing", source=str(src))
+        n = int(attrs["n_frames"])
+        hands = {}
+        for hand in attrs["hands"]:
+            if hand not in root:
+                raise PerceptionError(f"group {hand!r} missing", source=str(src), hand=hand)
+            g = root[hand]
+            ref = HandTrack.empty(n)
+            values = {}
+            for name in _ARRAY_FIELDS:
+                if name not in g:
+                    raise PerceptionError(f"array {hand}/{name} missing", source=str(src), hand=hand)
+                arr = np.asarray(g[name][...])
+                want = getattr(ref, name)
+                if arr.shape != want.shape:
+                    raise PerceptionError(f"array {hand}/{name} has shape {arr.shape}; expected {want.shape}",
+                                          source=str(src), hand=hand)
+                values[name] = arr.astype(want.dtype)
+            hands[hand] = HandTrack(**values)
+        dropouts = [(str(h), int(a), int(b)) for h, a, b in attrs["dropouts"]]
+        return cls(float(attrs["fps"]), n, hands, dropouts, str(attrs.get("backend", "")),
+                   tuple(attrs.get("markers", KEYPOINTS)))
+
+
+# --------------------------------------------------------------------------- rigid fill
+
+def _kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Rotation R and translation t with dst ~ src @ R.T + t (None for a degenerate set)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    H = (src - cs).T @ (dst - cd)
+    U, S, Vt = np.linalg.svd(H)
+    if S[1] < 1e-6 * max(S[0], 1e-12) or S[0] < 1e-10:
+        return None
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cd - cs @ R.T
+
+
+def _carry(ref: np.ndarray, cur: np.ndarray, m: int) -> np.ndarray | None:
+    """Marker m of frame ref carried into frame cur by the motion of the markers both frames have."""
+    common = np.isfinite(ref).all(axis=1) & np.isfinite(cur).all(axis=1)
+    common[m] = False
+    idx = np.flatnonzero(common)
+    if len(idx) >= 3:
+        fit = _kabsch(ref[idx], cur[idx])
+        if fit is not None:
+            return ref[m] @ fit[0].T + fit[1]
+    if len(idx) >= 1:
+        return ref[m] + (cur[idx] - ref[idx]).mean(axis=0)
+    return None
+
+
+def fill_markers(points: np.ndarray, window: int, causal: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Fill missing markers (T, 6, 3) from the nearest frames (within window frames; only earlier
+    ones when causal) where they were measured, carried by the rigid motion of the markers both
+    frames share. Where an earlier and a later reference exist, the two estimates are blended by
+    time. Returns (filled points, (T, 6) mask of filled entries)."""
+    pts = np.asarray(points, float)
+    out = pts.copy()
+    filled = np.zeros(pts.shape[:2], bool)
+    valid = np.isfinite(pts).all(axis=2)
+    T = len(pts)
+    frames = np.arange(T)
+    for m in range(pts.shape[1]):
+        have = np.flatnonzero(valid[:, m])
+        if not len(have):
+            continue
+        for t in np.flatnonzero(~valid[:, m] & valid.any(axis=1)):
+            k = np.searchsorted(have, t)
+            refs = []
+            if k > 0 and t - have[k - 1] <= window:
+                refs.append(have[k - 1])
+            if not causal and k < len(have) and have[k] - t <= window:
+                refs.append(have[k])
+            est, wts = [], []
+            for r in refs:
+                p = _carry(pts[r], pts[t], m)
+                if p is not None:
+                    est.append(p)
+                    wts.append(1.0 / max(abs(int(frames[r]) - int(t)), 1))
+            if est:
+                out[t, m] = np.average(np.array(est), axis=0, weights=wts)
+                filled[t, m] = True
+    return out, filled
+
+
+def _fill_last(history: list[np.ndarray], window: int) -> np.ndarray:
+    """The last frame's (6, 3) markers with the missing ones carried from the latest earlier frame
+    (within window frames) that has them: the causal fill used for contact during the pass."""
+    cur = history[-1].copy()
+    missing = np.flatnonzero(~np.isfinite(cur).all(axis=1))
+    if not len(missing) or not np.isfinite(cur).any():
+        return cur
+    for m in missing:
+        for back in range(2, min(window, len(history) - 1) + 2):
+            ref = history[-back]
+            if np.isfinite(ref[m]).all():
+                p = _carry(ref, history[-1], m)
+                if p is not None:
+                    cur[m] = p
+                break
+    return cur
+
+
+# --------------------------------------------------------------------------- gaps
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive (first, last) of every run of True."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def interpolate_gaps(values: np.ndarray, max_gap: int, rotations: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Fill runs of NaN frames no longer than max_gap: linearly between the frames around them
+    (rotations: along the geodesic), by holding the nearest value at the start or end of the
+    video. Returns (values, (T,) mask of filled frames); longer runs stay NaN."""
+    v = np.asarray(values, float).copy()
+    T = len(v)
+    bad = ~np.isfinite(v.reshape(T, -1)).all(axis=1)
+    filled = np.zeros(T, bool)
+    if bad.all():
+        return v, filled
+    for a, b in _runs(bad):
+        if b - a + 1 > max_gap:
+            continue
+        if a == 0:
+            v[a:b + 1] = v[b + 1]
+        elif b == T - 1:
+            v[a:b + 1] = v[a - 1]
+        else:
+            s = (np.arange(a, b + 1) - (a - 1)) / (b + 1 - (a - 1))
+            if rotations:
+                v[a:b + 1] = slerp_rotations(v[a - 1], v[b + 1], s)
+            else:
+                v[a:b + 1] = v[a - 1] + s.reshape((-1,) + (1,) * (v.ndim - 1)) * (v[b + 1] - v[a - 1])
+        filled[a:b + 1] = True
+    return v, filled
+
+
+def dropouts(tracked: np.ndarray, hand: str) -> list[tuple[str, int, int]]:
+    return [(hand, int(a), int(b)) for a, b in _runs(~np.asarray(tracked, bool))]
+
+
+# --------------------------------------------------------------------------- lifting one detection
+
+def _lift(rig: StereoRig, backend: HandBackend, det: HandDetection, left: np.ndarray, right: np.ndarray,
+          frame: int, cfg: TrackingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(6, 3) world markers lifted by stereo (NaN where not) and (6,) mask of 2D keypoints that are
+    not markers at all (to drop)."""
+    kp = det.keypoints
+    good = det.seen & (det.confidence >= cfg.min_conf_3d)
+    pts = np.full((N_KEYPOINTS, 3), np.nan)
+    not_marker = np.zeros(N_KEYPOINTS, bool)
+    if not det.seen.any():
+        return pts, not_marker
+    match = backend.match_right(right, det, rig, frame)
+    if match is not None:
+        match = check_detection(match, frame, rig.width, rig.height)
+        p, err = rig.triangulate(kp, match.keypoints)
+        ok = good & (match.confidence >= cfg.min_conf_3d) & (err <= cfg.max_reproj_px)
+    else:
+        p = np.full((N_KEYPOINTS, 3), np.nan)
+        if good.any():
+            p[good] = rig.keypoint_points(left, right, kp[good], cfg.z_range_m[0], cfg.z_range_m[1],
+                                          cfg.sgbm_radius_px)
+        ok = good.copy()
+    z = rig.world_to_camera(p)[:, 2]
+    ok &= np.isfinite(z) & (z >= cfg.z_range_m[0]) & (z <= cfg.z_range_m[1])
+    radius_m = getattr(backend, "marker_radius_m", None)
+    if det.radius_px is not None and radius_m:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_exp = rig.focal_px * radius_m / z
+            ratio_l = det.radius_px / r_exp
+        lo, hi = cfg.radius_depth_ratio
+        not_marker = np.isfinite(ratio_l) & (ratio_l > cfg.not_marker_ratio)
+        ok &= (ratio_l >= lo) & (ratio_l <= hi)
+        if match is not None and match.radius_px is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio_r = np.asarray(match.radius_px, float) / r_exp
+            ok &= (ratio_r >= lo) & (ratio_r <= hi)
+    pts[ok] = p[ok]
+    return pts, not_marker
+
+
+def _mono_points(rig: StereoRig, backend: HandBackend, det: HandDetection, cfg: TrackingConfig) -> np.ndarray:
+    """(6, 3) world markers from the left image alone: every seen keypoint back-projected at the
+    hand's depth estimated from its apparent size."""
+    out = np.full((N_KEYPOINTS, 3), np.nan)
+    seen = det.seen
+    radius_m = getattr(backend, "marker_radius_m", None)
+    z = np.nan
+    if det.radius_px is not None and radius_m:
+        r = np.asarray(det.radius_px, float)
+        ok = seen & np.isfinite(r) & (r > 0)
+        if ok.any():
+            z = float(np.median(rig.focal_px * radius_m / r[ok]))
+    else:
+        mid = KEYPOINTS.index("middle_tip")
+        if seen[WRIST] and seen[mid]:
+            a, b = rig.undistort(det.keypoints[[WRIST, mid]], "left")
+            span = float(np.linalg.norm(a - b))
+            if span > 1.0:
+                z = rig.focal_px * cfg.hand_length_m / span
+    if np.isfinite(z) and seen.any():
+        out[seen] = rig.backproject_left(det.keypoints[seen], z)
+    return out
+
+
+def _center_rotation(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) fingertip means (NaN unless all five are known) and (T, 3, 3) Alg.1 @ HAND_TO_TCP."""
+    tips = points[:, list(FINGERTIP_IDX)]
+    center = np.where(np.isfinite(tips).all(axis=(1, 2))[:, None], tips.mean(axis=1), np.nan)
+    with np.errstate(invalid="ignore"):
+        R = tcp_rotation(points[:, WRIST], points[:, INDEX_TIP], points[:, RING_TIP])
+    bad = ~np.isfinite(points[:, [WRIST, INDEX_TIP, RING_TIP]]).all(axis=(1, 2))
+    R[bad] = np.nan
+    return center, R
+
+
+# --------------------------------------------------------------------------- the stage
+
+def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
+                 n_frames: int | None = None, backend: str | HandBackend = "glove", objects: Any = None,
+                 config: TrackingConfig | None = None, backend_options: dict | None = None,
+                 progress: bool | Callable[[int, int | None], None] = False, source: str = "") -> HandTracks:
+    """Track both hands over (left, right) RGB uint8 frame pairs (see track_hands)."""
+    cfg = config or TrackingConfig()
+    if not fps or fps <= 0:
+        raise PerceptionError(f"frame rate {fps!r} is not positive", source=source or None)
+    rig = StereoRig(calibration)
+    det_backend = make_backend(backend, **(backend_options or {}))
+    det_backend.reset()
+    clouds = object_clouds(objects)
+    window = max(1, int(round(cfg.fill_window_s * fps)))
+    W, H = rig.width, rig.height
+
+    cols: dict[str, dict[str, list]] = {h: {k: [] for k in ("kp", "conf", "chir", "det", "p3", "mono", "dist")}
+                                        for h in HANDS}
+    grips: dict[str, list[bool]] = {h: [] for h in HANDS}
+    hyst = {h: GripHysteresis(cfg.contact) for h in HANDS}
+    it: Iterator = iter(frames)
+    if progress is True:
+        from tqdm import tqdm
+        it = iter(tqdm(it, total=n_frames, desc="hand tracks", unit="frame"))
+    f = -1
+    for f, pair in enumerate(it):
+        try:
+            left, right = pair
+        except (TypeError, ValueError) as exc:
+            raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
+        for side, img in (("left", left), ("right", right)):
+            if not isinstance(img, np.ndarray) or img.shape != (H, W, 3) or img.dtype != np.uint8:
+                got = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
+                raise PerceptionError(f"{side} image is {got}; expected uint8 ({H}, {W}, 3) as the calibration says",
+                                      frame=f, source=source or None)
+        raw = det_backend.detect(left, f, f / fps)
+        if not isinstance(raw, dict):
+            raise PerceptionError(f"backend {det_backend.name!r} returned {type(raw).__name__}, not a dict", frame=f)
+        dets = {}
+        for key, d in raw.items():
+            d = check_detection(d, f, W, H)
+            if d.hand != key:
+                raise PerceptionError(f"backend filed a detection of hand {d.hand} under {key!r}", frame=f, hand=d.hand)
+            dets[key] = d
+        lifted: dict[str, np.ndarray] = {}
+        for hand, d in list(dets.items()):
+            pts, not_marker = _lift(rig, det_backend, d, left, right, f, cfg)
+            if not_marker.any():
+                d.keypoints[not_marker] = np.nan
+                d.confidence[not_marker] = 0.0
+                pts[not_marker] = np.nan
+            if d.seen.sum() < cfg.min_keypoints:
+                del dets[hand]
+                continue
+            lifted[hand] = pts
+        all_uv = np.concatenate([d.keypoints for d in dets.values()]) if dets else np.zeros((0, 2))
+        all_r = (np.concatenate([d.radius_px if d.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
+                                 for d in dets.values()]) if dets else np.zeros(0))
+        for hand in HANDS:
+            c = cols[hand]
+            d = dets.get(hand)
+            if d is None:
+                c["kp"].append(np.full((N_KEYPOINTS, 2), np.nan))
+                c["conf"].append(np.zeros(N_KEYPOINTS))
+                c["chir"].append(0.0)
+                c["det"].append(False)
+                c["p3"].append(np.full((N_KEYPOINTS, 3), np.nan))
+                c["mono"].append(np.full((N_KEYPOINTS, 3), np.nan))
+                c["dist"].append(np.full(len(FINGERTIP_IDX), np.nan))
+                grips[hand].append(hyst[hand].update(None))
+                continue
+            c["kp"].append(d.keypoints.copy())
+            c["conf"].append(d.confidence.copy())
+            c["chir"].append(float(d.chirality_score))
+            c["det"].append(True)
+            c["p3"].append(lifted[hand])
+            c["mono"].append(_mono_points(rig, det_backend, d, cfg))
+            # contact, causally: this frame's markers plus those carried from the recent past
+            now = _fill_last(c["p3"], window)
+            tips = now[list(FINGERTIP_IDX)]
+            dist = np.full(len(FINGERTIP_IDX), np.nan)
+            centre = np.nanmean(tips, axis=0) if np.isfinite(tips).any() else np.full(3, np.nan)
+            needed = hyst[hand].closed or not clouds or near_objects(centre, clouds, cfg.contact.gate_m)
+            if needed and np.isfinite(tips).any():
+                known = np.isfinite(now).all(axis=1)
+                uv = np.concatenate([d.keypoints[d.seen], rig.project(now[known & ~d.seen], "left")])
+                pts = object_points_near_hand(rig, left, right, uv, now[known], all_uv, all_r, cfg.contact)
+                dist = fingertip_distances(tips, pts, cfg.contact.kth_point)
+                grips[hand].append(hyst[hand].update(np.where(np.isnan(dist), np.inf, dist)))
+            elif needed:
+                grips[hand].append(hyst[hand].update(None))
+            else:
+                grips[hand].append(hyst[hand].update(np.full(len(FINGERTIP_IDX), np.inf)))
+            c["dist"].append(dist)
+        if callable(progress) and progress is not True:
+            progress(f + 1, n_frames)
+    T = f + 1
+    if n_frames is not None and T != n_frames:
+        raise PerceptionError(f"the video ended after {T} frame pairs; expected {n_frames}", frame=T,
+                              source=source or None)
+    if T == 0:
+        raise PerceptionError("the video has no frames", source=source or None)
+
+    max_gap = max(0, int(round(cfg.max_gap_s * fps)))
+    hands: dict[str, HandTrack] = {}
+    all_drop: list[tuple[str, int, int]] = []
+    for hand in HANDS:
+        c = cols[hand]
+        tr = HandTrack.empty(T)
+        tr.keypoints_2d = np.array(c["kp"], float)
+        tr.confidence = np.array(c["conf"], float)
+        tr.chirality = np.array(c["chir"], float)
+        tr.detected = np.array(c["det"], bool)
+        tr.keypoints_3d = np.array(c["p3"], float)
+        tr.contact_distance = np.array(c["dist"], float)
+        filled, tr.keypoints_filled = fill_markers(tr.keypoints_3d, window)
+        center, R = _center_rotation(filled)
+        mono, _ = fill_markers(np.array(c["mono"], float), window)
+        center_mono, _ = _center_rotation(mono)
+        tr.center_3d, f_c = interpolate_gaps(center, max_gap)
+        tr.rotation, f_r = interpolate_gaps(R, max_gap, rotations=True)
+        tr.center_mono_3d, _ = interpolate_gaps(center_mono, max_gap)
+        tr.interpolated = f_c | f_r
+        tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
+        hands[hand] = tr
+        all_drop += dropouts(tr.tracked, hand)
+    return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), det_backend.name)
+
+
+def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: Any = None,
+                config: TrackingConfig | None = None, backend_options: dict | None = None,
+                progress: bool | Callable[[int, int | None], None] = False) -> HandTracks:
+    """The hand_tracks stage: both hands of a RawVideo (left.mp4/right.mp4 + calibration), with
+    the named backend ("glove", "mediapipe", or a HandBackend instance) and, for contact, the
+    object observation of the first frame (None: contact is checked wherever the hand is seen)."""
+    source = str(getattr(raw, "folder", "") or "")
+    return track_frames(_pairs(raw, source), raw.calibration, float(raw.fps), int(raw.n_frames), backend, objects, config,
+                        backend_options, progress, source)
+
+
+def _pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(left, right) frames of a RawVideo; a stream that ends before the other is named."""
+    lefts, rights = iter(raw.iter_frames("left")), iter(raw.iter_frames("right"))
+    names = {"left": Path(str(getattr(raw, "left_path", "left.mp4"))).name,
+             "right": Path(str(getattr(raw, "right_path", "right.mp4"))).name}
+    f = 0
+    while True:
+        left = next(lefts, None)
+        right = next(rights, None)
+        if left is None and right is None:
+            return
+        if left is None or right is None:
+            short = "left" if left is None else "right"
+            raise PerceptionError(f"{names[short]} ended at frame {f} while the other stream goes on",
+                                  frame=f, source=source or None)
+        yield left, right
+        f += 1
