@@ -8,13 +8,14 @@
 # x along the length, y across, z up; the floor is the top plate. "basket/rim" sits at the mouth's
 # centre with its z axis out of the mouth (down at first): flipping the basket turns it up.
 # "basket/wall_py" / "wall_ny" sit at the centres of the long walls' outer faces (half height),
-# axes as the body's. The hands point at each other (L along world -y, R along +y), their closed
-# fingertips pressing the long walls at half height, jaws along x (the gripper bodies stay clear
-# of the table). Turning the basket about world y is a roll of both wrists about their
-# approach, opposite ways (L twist -theta, R +theta), in 60 deg steps (each under 180 deg, so the
-# IK keeps the direction); the squeeze axis is at half height, so the basket sets down mouth up
-# at the same hand height. The basket must stay between both hands while it turns (it must not
-# drop and land mouth up by chance). Units: metres, degrees.
+# axes as the body's. The hands point at each other along the body's y (L at wall_py along -y, R
+# at wall_ny along +y: with the basket at yaw 90 deg, L comes from world -x, R from +x), their
+# closed fingertips pressing the long walls at half height, jaws horizontal along the body's x
+# (the gripper bodies stay clear of the table). Turning the basket about the squeeze axis is a
+# roll of both wrists about their approach, opposite ways (L twist -theta, R +theta), in 60 deg
+# steps (each under 180 deg, so the IK keeps the direction); the squeeze axis is at half height,
+# so the basket sets down mouth up at the same hand height. The basket must stay between both
+# hands while it turns (it must not drop and land mouth up by chance). Units: metres, degrees.
 name: flip_basket
 description: >-
   Both hands squeeze the mouth-down basket's long walls, lift it 11 cm, roll it over 180 deg
@@ -30,22 +31,27 @@ objects:
       - {category: rattan_basket, size_cm: [26, 17, 12], mass_kg: 0.25, color: [0.5, 0.34, 0.18]}
       - {category: seagrass_basket, size_cm: [22, 16, 11], mass_kg: 0.18, color: [0.74, 0.66, 0.42]}
 
-# 9 positions: 9 positions x 3 instances = 27 rollouts.
+# 9 positions: 9 positions x 3 instances = 27 rollouts. The basket stands across the table (its
+# length along world y, yaw 90 deg), so that the hands come at its long walls along world x: each
+# arm then reaches forward with its wrist in mid-range (squeezing them along world y, each wrist
+# between its own base and the basket, folds the arms onto themselves and fails at most grid
+# positions: self collisions, the forearm on the table). The nominal grid passes for every basket, and so do the valid area's corners
+# at the augmentation's yaw extremes.
 placement:
   objects:
     basket:
-      teach: {xy: [0.04, 0.0], yaw_deg: 0}
+      teach: {xy: [0.02, 0.0], yaw_deg: 90}
       grid:
-        - {xy: [0.01, -0.03]}
-        - {xy: [0.04, -0.03]}
-        - {xy: [0.07, -0.03]}
-        - {xy: [0.01, 0.0]}
-        - {xy: [0.04, 0.0]}
-        - {xy: [0.07, 0.0]}
-        - {xy: [0.01, 0.03]}
-        - {xy: [0.04, 0.03]}
-        - {xy: [0.07, 0.03]}
-      valid_area: {x: [-0.01, 0.09], y: [-0.05, 0.05]}
+        - {xy: [-0.01, -0.03], yaw_deg: 90}
+        - {xy: [0.02, -0.03], yaw_deg: 90}
+        - {xy: [0.05, -0.03], yaw_deg: 90}
+        - {xy: [-0.01, 0.0], yaw_deg: 90}
+        - {xy: [0.02, 0.0], yaw_deg: 90}
+        - {xy: [0.05, 0.0], yaw_deg: 90}
+        - {xy: [-0.01, 0.03], yaw_deg: 90}
+        - {xy: [0.02, 0.03], yaw_deg: 90}
+        - {xy: [0.05, 0.03], yaw_deg: 90}
+      valid_area: {x: [-0.03, 0.07], y: [-0.05, 0.05]}
 
 augmentation:
   multiplier: 100
@@ -115,7 +121,7 @@ teaching:
     - t: 3.0
       L: {ref: basket/wall_py, pos: [0, 0.022, 0], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.022, 0], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
-    # 3 squeeze: fingertips 2 mm into each wall (about 30 N each)
+    # 3 squeeze: fingertips 2 mm into each wall (about 11 N each)
     - t: 4.0
       L: {ref: basket/wall_py, pos: [0, 0.018, 0], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.018, 0], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
@@ -127,7 +133,7 @@ teaching:
     - t: 6.6
       L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], grip: closed}
-    # 6 turn the basket 60 deg about world y (wrists roll opposite ways)
+    # 6 turn the basket 60 deg about the squeeze axis (world x; the wrists roll opposite ways)
     - t: 8.0
       L: {ref: basket/wall_py, pos: [0, 0.018, 0.11], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -60, grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.018, 0.11], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 60, grip: closed}
@@ -147,14 +153,14 @@ teaching:
     - t: 13.4
       L: {ref: basket/wall_py, pos: [0, 0.018, 0.001], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.018, 0.001], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
-    # 11 let go: both hands move out 4.4 cm
+    # 11 let go: both hands move out 4.2 cm
     - t: 14.6
       L: {ref: basket/wall_py, pos: [0, 0.06, 0.001], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
       R: {ref: basket/wall_ny, pos: [0, -0.06, 0.001], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
     # 12 retreat up
     - t: 16.0
-      L: {ref: basket/wall_py, pos: [0, 0.08, 0.14], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
-      R: {ref: basket/wall_ny, pos: [0, -0.08, 0.14], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
+      L: {ref: basket/wall_py, pos: [0, 0.06, 0.10], approach: [0, -1, 0], jaw: [1, 0, 0], twist_deg: -180, grip: closed}
+      R: {ref: basket/wall_ny, pos: [0, -0.06, 0.10], approach: [0, 1, 0], jaw: [1, 0, 0], twist_deg: 180, grip: closed}
 
 evaluation:
   trials_per_combination: 5   # 5 per basket: 5 x 3 = 15 trials

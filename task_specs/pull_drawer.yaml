@@ -56,8 +56,8 @@ placement:
       grid:
         - {xy: [-0.21, 0.15], yaw_deg: 0}
         - {xy: [-0.18, 0.18], yaw_deg: 0}
-        - {xy: [-0.24, 0.12], yaw_deg: 0}
-      valid_area: {x: [-0.26, -0.16], y: [0.10, 0.20]}
+        - {xy: [-0.23, 0.12], yaw_deg: 0}
+      valid_area: {x: [-0.25, -0.15], y: [0.10, 0.20]}
 
 augmentation:
   multiplier: 100
@@ -120,9 +120,10 @@ keyframes: {count: 10}
 # pinches the bar with the jaws opening vertically, approaching along the body's -x (the lower
 # finger stays 1 cm above the table), and holds it from the grasp to the end; the left hand
 # presses the cabinet top with open fingers (fingertips 4 mm below the top: TCP at top + 16 mm)
-# and drops the object, its length along the tray's width, 5.5 cm above the bar's height (2-4 mm
-# either side of the tray walls' top edge) over the part of the tray pulled out of the cabinet
-# (handle + 19 mm along x once the drawer is out 0.13 m). It carries the object 34 cm above the
+# and drops the object, its length along the tray's width, from 7.5 cm above the bar's height
+# (5-12 mm above the cabinet's top) over the part of the tray pulled out of the cabinet (handle +
+# 19 mm along x once the drawer is out 0.13 m); lower, the open fingers stand below the top and
+# the way back to the press sweeps them across the cabinet, shoving it. It carries the object 34 cm above the
 # bar first: the straight line from the grasp then passes above the cabinet's corner, the object
 # >= 4 cm clear of it at the teaching placement (a carry 21 cm up drags the object across the top
 # and the cabinet with it). The left jaw points along world -y (away from that arm's base), keeping its
@@ -145,8 +146,8 @@ teaching:
     - {t: 10.3, L: {ref: item, pos: [0, 0, 0.025], approach: [0, 0, -1], jaw: [0, -1, 0], grip: closed}}
     # 7 L carry it high over the open part of the tray
     - {t: 12.5, L: {ref: drawer/handle, pos: [0.019, 0, 0.34], approach: [0, 0, -1], jaw: [1, 0, 0], grip: closed}}
-    # 8 L lower it to the tray walls' height and let go
-    - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.08], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
+    # 8 L lower it to just above the cabinet's top and let go
+    - {t: 14.3, L: {ref: drawer/handle, pos: [0.019, 0, 0.10], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 9 L stabilise the cabinet again
     - {t: 16.3, L: {ref: drawer/top, pos: [-0.03, 0, 0.016], approach: [0, 0, -1], jaw: [1, 0, 0], grip: open}}
     # 10 R push the drawer shut

@@ -28,8 +28,8 @@ TASK_FILE = Path(__file__).resolve().parents[1] / "task_specs" / "flip_basket.ya
 TASK = load_task(TASK_FILE)
 COMBOS = instance_combinations(TASK.spec)
 OBJ = "basket"
-MAX_TURN_IN_HAND_DEG = 4.0   # measured 1.4 deg
-MAX_SLIP_IN_HAND_M = 0.005   # measured 2.0-2.1 mm
+MAX_TURN_IN_HAND_DEG = 3.0   # measured 0.9-1.0 deg
+MAX_SLIP_IN_HAND_M = 0.004   # measured 1.3-1.4 mm
 
 
 def _run(combo: dict[str, str]):

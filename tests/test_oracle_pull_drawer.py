@@ -32,7 +32,7 @@ TASK_FILE = Path(__file__).resolve().parents[1] / "task_specs" / "pull_drawer.ya
 TASK = load_task(TASK_FILE)
 COMBOS = instance_combinations(TASK.spec)
 SHELL = ("foot", "top", "side_py", "side_ny", "back")  # the cabinet's geoms (drawer.py), not the tray
-MAX_CABINET_SHIFT_M = 0.012  # the cabinet's largest displacement over the run; measured 0.5-6.5 mm
+MAX_CABINET_SHIFT_M = 0.005  # the cabinet's largest displacement over the run; measured 1.4-1.8 mm
 
 
 def _run(task, combo: dict[str, str]):

@@ -221,6 +221,10 @@ class HandGeometry:
         missing = [n for ns in names.values() for n in ns if gid(n) < 0]
         if missing:
             raise ValueError(f"the demo model lacks hand geoms {missing[:3]}")
+        # geoms compiled at the body origin are flagged "same frame" and skipped by the kinematics;
+        # these move every frame
+        for ids in self.ids.values():
+            model.geom_sameframe[ids] = 0
         self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_name(hand))
         self.mocap = int(model.body_mocapid[self.body])
         self.marker_geoms = dict(zip(glove.MARKERS, self.ids["markers"]))

@@ -23,8 +23,8 @@ TAIL_S = 0.5
 # Rest poses (world): TCP position, approach, jaw. The right palm faces +jaw and the left palm
 # -jaw (hand_model.py), so both palms face down here.
 REST = {
-    "L": ((-0.20, 0.30, 0.13), (1.0, -0.25, -0.45), (0.0, 0.0, 1.0)),
-    "R": ((-0.20, -0.30, 0.13), (1.0, 0.25, -0.45), (0.0, 0.0, -1.0)),
+    "L": ((-0.12, 0.28, 0.12), (1.0, -0.25, -0.45), (0.0, 0.0, 1.0)),
+    "R": ((-0.12, -0.28, 0.12), (1.0, 0.25, -0.45), (0.0, 0.0, -1.0)),
 }
 
 

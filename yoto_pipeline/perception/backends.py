@@ -36,13 +36,16 @@ class HandDetection:
     keypoints: (6, 2) pixel (x = column, y = row) in the left image, glove.MARKERS order, NaN where
     not seen; confidence: (6,) in [0, 1], 0 where not seen; chirality_score: the backend's
     confidence that this is hand `hand`; radius_px: (6,) apparent radius of round markers of known
-    physical size (the glove; NaN where not seen), None for bare hands.
+    physical size (the glove; from the blob's extent, which an occluding edge does not shorten; NaN
+    where not seen), None for bare hands; area_px: (6,) their visible area (px^2), None if unknown.
+    The tracker lifts a marker only where both views show it alike (radius and area).
     """
     hand: str
     keypoints: np.ndarray
     confidence: np.ndarray
     chirality_score: float = 1.0
     radius_px: np.ndarray | None = None
+    area_px: np.ndarray | None = None
 
     @property
     def seen(self) -> np.ndarray:
@@ -96,14 +99,18 @@ def check_detection(det: Any, frame: int, width: int, height: int) -> HandDetect
     score = float(getattr(det, "chirality_score", 1.0))
     if not 0.0 <= score <= 1.0:
         raise PerceptionError(f"chirality score {score} outside [0, 1]", frame=frame, hand=hand)
-    radius = getattr(det, "radius_px", None)
-    if radius is not None:
-        radius = np.asarray(radius, float)
-        if radius.shape != (N_KEYPOINTS,):
-            raise PerceptionError(f"radius_px has shape {radius.shape}; expected ({N_KEYPOINTS},)",
-                                  frame=frame, hand=hand)
+    extra = {}
+    for name in ("radius_px", "area_px"):
+        value = getattr(det, name, None)
+        if value is not None:
+            value = np.asarray(value, float)
+            if value.shape != (N_KEYPOINTS,):
+                raise PerceptionError(f"{name} has shape {value.shape}; expected ({N_KEYPOINTS},)",
+                                      frame=frame, hand=hand)
+            value = np.where(seen, value, np.nan)
+        extra[name] = value
     conf = np.where(seen, conf, 0.0)
-    return HandDetection(hand, np.where(seen[:, None], kp, np.nan), conf, score, radius)
+    return HandDetection(hand, np.where(seen[:, None], kp, np.nan), conf, score, **extra)
 
 
 # --------------------------------------------------------------------------- registry

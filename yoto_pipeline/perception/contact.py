@@ -7,7 +7,8 @@ closed and maybe carrying one):
    depths around the hand;
 2. object points = the window's pixels that are not the glove (its fabric colour, glove.
    GLOVE_BASE_RGB: near-white, low saturation, judged by chromaticity so that shading does not
-   matter; dilated to drop the matcher's edge fattening), not a marker of either hand, textured
+   matter; dilated to drop the matcher's edge fattening), not a marker of either hand (the detected
+   ones' discs, and any pure-colour pixel: a half-hidden marker the detector skipped), textured
    enough for a trustworthy disparity, and above the table plane;
 3. per fingertip, a robust distance to those points (the k-th nearest, so a few stray matches do not
    count);
@@ -30,21 +31,23 @@ from .stereo import SGBMParams, StereoRig
 
 @dataclass(frozen=True)
 class ContactConfig:
-    touch_on_m: float = 0.022        # fingertip (marker centre) to object points: touching below this
-    touch_off_m: float = 0.032       # ... and no longer touching above this
+    touch_on_m: float = 0.032        # fingertip (marker centre) to object points: touching below this
+    touch_off_m: float = 0.042       # ... and no longer touching above this
     min_fingertips: int = 1          # touching fingertips needed for "closed"
-    kth_point: int = 6               # robust nearest distance: the k-th nearest object point
+    kth_point: int = 4               # robust nearest distance: the k-th nearest object point
     min_duration_frames: int = 3     # shorter runs of one state are merged into their neighbours
     window_margin_m: float = 0.06    # window = the hand's markers' box plus this much around
     depth_margin_m: float = 0.15     # depths searched: the hand's markers' depths +- this
     table_z_m: float = 0.0           # table plane (world z); points below table_z + table_eps are table
     table_eps_m: float = 0.012
     glove_chroma_tol: float = 0.012  # |(B-R)/(R+G+B)|, |(G-R)/(R+G+B)| off the glove fabric's
-    glove_v_min: int = 40            # darker pixels are not judged glove (their chroma is noise)
+    glove_v_min: int = 20            # darker pixels are not judged glove (their chroma is noise)
     glove_s_max: int = 45            # glove fabric saturation (0-255) at most
     glove_dilate_px: int = 4
     marker_dilate: float = 1.7       # marker disc excluded: this many radii (+2 px)
-    texture_min: float = 3.0         # mean |d/dx| gray level in the matching block
+    marker_s_min: int = 236          # pure-colour pixels (markers, also undetected ones) are excluded...
+    marker_s_dilate_px: int = 3      # ... with this margin
+    texture_min: float = 2.5         # mean |d/dx| gray level in the matching block
     gate_m: float = 0.15             # check only when the hand is this near an observed object
     max_points: int = 6000
 
@@ -59,11 +62,15 @@ _GLOVE_BR, _GLOVE_GR = (float(v) for v in _chroma(np.array(glove.GLOVE_BASE_RGB,
 
 
 def glove_mask(rgb: np.ndarray, config: ContactConfig = ContactConfig()) -> np.ndarray:
-    """(H, W) bool: pixels of the glove fabric (its chromaticity, low saturation, not dark)."""
+    """(H, W) bool: pixels of the glove fabric: its chromaticity (shading scales all channels alike)
+    and low saturation; the chromaticity tolerance grows in the shadows, where 8-bit levels and
+    compression make it noisier; pixels darker than glove_v_min are not judged."""
     hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
     br, gr = _chroma(rgb)
-    return ((hsv[..., 1] <= config.glove_s_max) & (hsv[..., 2] >= config.glove_v_min)
-            & (np.abs(br - _GLOVE_BR) <= config.glove_chroma_tol) & (np.abs(gr - _GLOVE_GR) <= config.glove_chroma_tol))
+    v = hsv[..., 2].astype(np.float32)
+    tol = config.glove_chroma_tol * np.maximum(1.0, 120.0 / np.maximum(v, 1.0))
+    return ((hsv[..., 1] <= config.glove_s_max) & (v >= config.glove_v_min)
+            & (np.abs(br - _GLOVE_BR) <= tol) & (np.abs(gr - _GLOVE_GR) <= tol))
 
 
 def object_clouds(objects: Any, max_points: int = 1500) -> dict[str, np.ndarray]:
@@ -123,6 +130,10 @@ def object_points_near_hand(rig: StereoRig, left: np.ndarray, right: np.ndarray,
     win = rig.depth_window(left, right, (x0, y0, x1, y1), z_min, z_max, params)
     keep = win.valid & ~cv2.dilate(glove_mask(win.rgb, config).astype(np.uint8),
                                     np.ones((2 * config.glove_dilate_px + 1,) * 2, np.uint8)).astype(bool)
+    # the markers are pure colours, more saturated than any object: drop them even where no
+    # detector found them (a half-hidden marker's rim would otherwise touch its own fingertip)
+    pure = (cv2.cvtColor(win.rgb, cv2.COLOR_RGB2HSV)[..., 1] >= config.marker_s_min).astype(np.uint8)
+    keep &= cv2.dilate(pure, np.ones((2 * config.marker_s_dilate_px + 1,) * 2, np.uint8)) == 0
     if config.texture_min > 0:
         gray = cv2.cvtColor(win.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
         gx = np.abs(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)) / 4.0
@@ -149,7 +160,7 @@ def _pad(rig: StereoRig) -> int:
     return 0 if rig.is_rectified else 64
 
 
-def fingertip_distances(tips: np.ndarray, points: np.ndarray, k: int = 6) -> np.ndarray:
+def fingertip_distances(tips: np.ndarray, points: np.ndarray, k: int = 4) -> np.ndarray:
     """(F,) robust distance of each fingertip (F, 3) to a point cloud (N, 3): the k-th nearest
     point's distance (inf with fewer than k points, NaN for a NaN fingertip)."""
     tips = np.asarray(tips, float).reshape(-1, 3)

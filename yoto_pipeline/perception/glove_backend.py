@@ -35,6 +35,7 @@ class GloveConfig:
     s_min: int = 130                       # saturation of a marker's core pixels
     v_min: int = 50                        # value of a marker's core pixels
     soft_s: tuple[int, int] = (95, 215)    # saturation ramp of the sub-pixel membership weight
+    s_split: int = 228                     # a blob too big for a marker is split again at this saturation
     hue_tol: float | None = None           # core hue tolerance; default 0.42 x the palette's least hue gap
     min_area_px: int = 4
     max_radius_px: float = 30.0
@@ -106,13 +107,12 @@ class GloveBackend:
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise PerceptionError(f"left image must be RGB uint8 (H, W, 3), got {img.dtype} {img.shape}", frame=frame)
         cfg = self.config
-        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
-        core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
-        label = cv2.LUT(hsv[:, :, 0], self._lut)
-        label[core == 0] = 255
+        hsv, label = self._label(img)
+        boxes = self._class_boxes(label)
         out: dict[str, HandDetection] = {}
         for h, hand in enumerate(HANDS):
-            cands = [self._candidates(hsv, label, h * N_KEYPOINTS + m) for m in range(N_KEYPOINTS)]
+            cands = [self._candidates(hsv, label, h * N_KEYPOINTS + m, boxes.get(h * N_KEYPOINTS + m))
+                     for m in range(N_KEYPOINTS)]
             det = self._select(hand, cands, hsv, frame)
             if det is not None:
                 out[hand] = det
@@ -121,43 +121,52 @@ class GloveBackend:
     def match_right(self, image: np.ndarray, detection: HandDetection, rig: StereoRig,
                     frame: int) -> HandDetection:
         """The same markers in the right image: per marker seen on the left, the blob of its colour
-        in the window around its epipolar segment (depths z_range_m) that lies on the epipolar line
-        and agrees best in size (and with the depth the marker's apparent size suggests)."""
+        in the window around its epipolar segment that lies on the epipolar line and agrees best in
+        size (and with the depth the marker's apparent size suggests). The depths searched are those
+        the hand's apparent marker size allows (x0.6 to x1.6), within z_range_m."""
         cfg = self.config
         h = HANDS.index(detection.hand)
         kp = detection.keypoints
         r_left = detection.radius_px if detection.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
         out = np.full((N_KEYPOINTS, 2), np.nan)
         radius = np.full(N_KEYPOINTS, np.nan)
+        area = np.full(N_KEYPOINTS, np.nan)
         conf = np.zeros(N_KEYPOINTS)
         seen = np.isfinite(kp).all(axis=1)
         if not seen.any():
-            return HandDetection(detection.hand, out, conf, detection.chirality_score, radius)
-        pad = np.where(np.isfinite(r_left), 2.0 * r_left, 8.0) + 4.0
-        boxes = rig.epipolar_windows(kp, cfg.z_range_m[0], cfg.z_range_m[1], pad)
-        # where the match is expected from the marker's apparent size (a weak prior among candidates)
+            return HandDetection(detection.hand, out, conf, detection.chirality_score, radius, area)
         with np.errstate(divide="ignore", invalid="ignore"):
             z_guess = rig.focal_px * self.marker_radius_m / r_left
-        guess = np.full((N_KEYPOINTS, 2), np.nan)
         ok_g = seen & np.isfinite(z_guess) & (z_guess > 0)
+        z_lo, z_hi = cfg.z_range_m
+        if ok_g.any():
+            z_med = float(np.median(z_guess[ok_g]))
+            z_lo, z_hi = max(z_lo, 0.6 * z_med), min(z_hi, 1.6 * z_med)
+            if z_lo >= z_hi:
+                z_lo, z_hi = cfg.z_range_m
+        pad = np.where(np.isfinite(r_left), 2.0 * r_left, 8.0) + 4.0
+        boxes = rig.epipolar_windows(kp, z_lo, z_hi, pad)
+        guess = np.full((N_KEYPOINTS, 2), np.nan)
         if ok_g.any():
             guess[ok_g] = rig.project(rig.backproject_left(kp[ok_g], z_guess[ok_g]), "right")
-        for m in np.flatnonzero(seen):
+        use = seen & (boxes[:, 0] >= 0)
+        if not use.any():
+            return HandDetection(detection.hand, out, conf, detection.chirality_score, radius, area)
+        # one colour conversion over the union of the windows
+        ux0, uy0 = boxes[use, 0].min(), boxes[use, 1].min()
+        ux1, uy1 = boxes[use, 2].max(), boxes[use, 3].max()
+        hsv_u, label_u = self._label(np.ascontiguousarray(image[uy0:uy1, ux0:ux1]))
+        for m in np.flatnonzero(use):
             x0, y0, x1, y1 = boxes[m]
-            if x0 < 0:
-                continue
             k = h * N_KEYPOINTS + int(m)
-            hsv = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
-            core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
-            label = cv2.LUT(hsv[:, :, 0], self._lut)
-            label[core == 0] = 255
-            cands = self._candidates(hsv, label, k)
+            sub = (x0 - ux0, y0 - uy0, x1 - x0, y1 - y0)
+            cands = self._candidates(hsv_u, label_u, k, sub)
             if not cands:
                 continue
-            uv = np.array([[c["x"] + x0, c["y"] + y0] for c in cands])
+            uv = np.array([[c["x"] + ux0, c["y"] + uy0] for c in cands])
             epi = rig.epipolar_distance(np.repeat(kp[m:m + 1], len(cands), axis=0), uv)
             r_c = np.array([c["r"] for c in cands])
-            rl = r_left[m] if np.isfinite(r_left[m]) else np.median(r_c)
+            rl = r_left[m] if np.isfinite(r_left[m]) else float(np.median(r_c))
             size = np.abs(np.log(np.maximum(r_c, 0.5) / max(rl, 0.5)))
             prior = (np.linalg.norm(uv - guess[m], axis=1) / max(8.0, 0.5 * float(np.linalg.norm(uv[0] - kp[m])))
                      if np.isfinite(guess[m]).all() else np.zeros(len(cands)))
@@ -166,11 +175,12 @@ class GloveBackend:
             i = int(np.argmin(score))
             if not np.isfinite(score[i]):
                 continue
-            x, y, r, r_area, fill_q = self._refine(hsv, cands[i], k)
-            out[m] = (x + x0, y + y0)
+            x, y, r, r_area, fill_q = self._refine(hsv_u, cands[i], k)
+            out[m] = (x + ux0, y + uy0)
             radius[m] = r
+            area[m] = np.pi * r_area ** 2
             conf[m] = self._confidence(r, r_area, fill_q, rl)
-        return HandDetection(detection.hand, out, conf, detection.chirality_score, radius)
+        return HandDetection(detection.hand, out, conf, detection.chirality_score, radius, area)
 
     @staticmethod
     def _confidence(r: float, r_area: float, fill_q: float, r_ref: float) -> float:
@@ -183,29 +193,77 @@ class GloveBackend:
         return float(np.clip(occ_q ** 2 * np.sqrt(size_q) * (0.7 + 0.3 * fill_q), 0.0, 1.0))
 
     # ----------------------------------------------------------------------- internals
-    def _candidates(self, hsv: np.ndarray, label: np.ndarray, k: int) -> list[dict]:
-        """Round blobs of marker class k: binary centroid, radius, fill, component mask (ROI)."""
+    def _label(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """HSV image and per-pixel marker class (255: not a saturated marker hue)."""
         cfg = self.config
-        mask = cv2.compare(label, k, cv2.CMP_EQ)
-        bx, by, bw, bh = cv2.boundingRect(mask)
-        if bw == 0 or bh == 0:
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        core = cv2.inRange(hsv, (0, cfg.s_min, cfg.v_min), (255, 255, 255))
+        label = cv2.LUT(hsv[:, :, 0], self._lut)
+        label[core == 0] = 255
+        return hsv, label
+
+    def _class_boxes(self, label: np.ndarray) -> dict[int, tuple[int, int, int, int]]:
+        """Bounding box (x, y, w, h) of each marker class's pixels (classes with too few left out)."""
+        ys, xs = np.nonzero(label != 255)
+        if not len(ys):
+            return {}
+        cls = label[ys, xs]
+        order = np.argsort(cls, kind="stable")
+        cls, ys, xs = cls[order], ys[order], xs[order]
+        starts = np.flatnonzero(np.r_[True, cls[1:] != cls[:-1]])
+        ends = np.r_[starts[1:], len(cls)]
+        out = {}
+        for a, b in zip(starts, ends):
+            if b - a >= self.config.min_area_px:
+                x0, y0 = int(xs[a:b].min()), int(ys[a:b].min())
+                out[int(cls[a])] = (x0, y0, int(xs[a:b].max()) - x0 + 1, int(ys[a:b].max()) - y0 + 1)
+        return out
+
+    def _candidates(self, hsv: np.ndarray, label: np.ndarray, k: int,
+                    box: tuple[int, int, int, int] | None) -> list[dict]:
+        """Round blobs of marker class k inside box (x, y, w, h): binary centroid, radius, fill and
+        component mask (coordinates of the label image)."""
+        cfg = self.config
+        if box is None:
             return []
-        roi = mask[by:by + bh, bx:bx + bw]
-        n, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=8)
+        bx, by, bw, bh = box
+        roi = cv2.compare(label[by:by + bh, bx:bx + bw], k, cv2.CMP_EQ)
+        if bw <= 0 or bh <= 0 or not roi.any():
+            return []
+        return self._blobs(hsv, roi, bx, by, split=True)
+
+    def _blobs(self, hsv: np.ndarray, mask: np.ndarray, bx: int, by: int, split: bool,
+               s_ramp: tuple[int, int] | None = None) -> list[dict]:
+        """Marker-like components of a binary mask whose top-left pixel is (bx, by). A component
+        too big or too irregular for a marker may be a marker touching an object of its hue: the
+        markers are pure colours, far more saturated than any object, so the component is split
+        again at s_split and the parts kept if they are marker-like."""
+        cfg = self.config
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
         out = []
         for j in range(1, n):
             x, y, w, h, area = stats[j]
             if area < cfg.min_area_px:
                 continue
             r_eq = np.sqrt(area / np.pi)
-            if r_eq > cfg.max_radius_px or max(w, h) > 2.6 * cfg.max_radius_px:
-                continue
             fill = area / float(w * h)
             aspect = max(w, h) / max(min(w, h), 1)
-            if area >= 12 and (not cfg.fill_range[0] <= fill <= cfg.fill_range[1] or aspect > cfg.max_aspect):
-                continue
-            out.append({"x": cents[j][0] + bx, "y": cents[j][1] + by, "r": r_eq, "area": int(area), "fill": fill,
-                        "box": (x + bx, y + by, w, h), "labels": labels, "j": j, "roi": (bx, by)})
+            ok = r_eq <= cfg.max_radius_px and max(w, h) <= 2.6 * cfg.max_radius_px
+            ok = ok and (area < 12 or (cfg.fill_range[0] <= fill <= cfg.fill_range[1] and aspect <= cfg.max_aspect))
+            if ok:
+                c = {"x": cents[j][0] + bx, "y": cents[j][1] + by, "r": r_eq, "area": int(area), "fill": fill,
+                     "box": (x + bx, y + by, w, h), "labels": labels, "j": j, "roi": (bx, by)}
+                if s_ramp is not None:
+                    c["s_ramp"] = s_ramp
+                out.append(c)
+            if split and area >= 2 * cfg.min_area_px:
+                comp = labels[y:y + h, x:x + w] == j
+                sub = comp & (hsv[by + y:by + y + h, bx + x:bx + x + w, 1] >= cfg.s_split)
+                n_sub = int(sub.sum())
+                if not ok or n_sub < 0.5 * area:  # not one pure marker: look for one inside
+                    if n_sub >= cfg.min_area_px:
+                        out += self._blobs(hsv, sub.astype(np.uint8), bx + x, by + y, split=False,
+                                           s_ramp=(cfg.s_split - 20, 255))
         return out
 
     def _refine(self, hsv: np.ndarray, c: dict, k: int) -> tuple[float, float, float, float, float]:
@@ -223,7 +281,7 @@ class GloveBackend:
         comp[ly0 + by - y0:ly1 + by - y0, lx0 + bx - x0:lx1 + bx - x0] = (lab[ly0:ly1, lx0:lx1] == c["j"])
         comp = cv2.dilate(comp, np.ones((3, 3), np.uint8))
         patch = hsv[y0:y1, x0:x1].astype(np.float32)
-        s_lo, s_hi = cfg.soft_s
+        s_lo, s_hi = c.get("s_ramp", cfg.soft_s)
         w_s = np.clip((patch[:, :, 1] - s_lo) * (1.0 / float(s_hi - s_lo)), 0.0, 1.0)
         w_h = _hue_dist(patch[:, :, 0], float(self._hues.ravel()[k])) <= 1.5 * self.hue_tol
         wgt = (w_s * (w_h & (patch[:, :, 2] >= 0.5 * cfg.v_min) & (comp > 0))).astype(np.float32)
@@ -295,6 +353,7 @@ class GloveBackend:
             return None
         kp = np.full((N_KEYPOINTS, 2), np.nan)
         radius = np.full(N_KEYPOINTS, np.nan)
+        area = np.full(N_KEYPOINTS, np.nan)
         conf = np.zeros(N_KEYPOINTS)
         for m, c in enumerate(chosen):
             if c is None:
@@ -302,6 +361,7 @@ class GloveBackend:
             x, y, r, r_area, fill_q = self._refine(hsv, c, HANDS.index(hand) * N_KEYPOINTS + m)
             kp[m] = (x, y)
             radius[m] = r
+            area[m] = np.pi * r_area ** 2
             conf[m] = self._confidence(r, r_area, fill_q, r_ref)
         self._state[hand] = (frame, kp.copy(), radius.copy())
-        return HandDetection(hand, kp, conf, 1.0, radius)
+        return HandDetection(hand, kp, conf, 1.0, radius, area)

@@ -286,8 +286,8 @@ class StereoRig:
         if not 0 < z_min < z_max:
             raise PerceptionError(f"depth range [{z_min}, {z_max}] m is not a positive interval")
         d_lo, d_hi = self.disparity_range(z_min, z_max)
-        shift = max(int(np.floor(d_lo)) - 1, 0)
-        n_disp = int(16 * np.ceil((d_hi - shift + 1) / 16))
+        shift = max(int(np.floor(d_lo)) - 2, 0)
+        n_disp = int(16 * np.ceil((d_hi - shift + 3) / 16))
         margin = n_disp + params.block_size // 2 + 1
         c0 = x0 - margin
         lw = self._sample(left, "left", c0, y0, x1, y1)
@@ -302,6 +302,8 @@ class StereoRig:
         raw = sgbm.compute(cv2.cvtColor(lw, cv2.COLOR_RGB2GRAY), cv2.cvtColor(rw, cv2.COLOR_RGB2GRAY))
         raw = raw[:, margin:].astype(np.float32) / 16.0
         disp = np.where(raw > 0, raw + shift, np.nan).astype(np.float32)
+        # the search reaches >= 2 px beyond [d_lo, d_hi]; a surface outside it piles up at the search
+        # limits, which lie outside the interval kept
         disp[(disp < d_lo) | (disp > d_hi)] = np.nan
         return DepthWindow(x0, y0, np.ascontiguousarray(lw[:, margin:]), disp, self)
 

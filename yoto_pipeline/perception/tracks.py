@@ -47,12 +47,13 @@ SCHEMA = "yoto.hand_tracks/1"
 @dataclass(frozen=True)
 class TrackingConfig:
     z_range_m: tuple[float, float] = (0.2, 3.0)      # depths a hand can be at (m, left optical axis)
-    min_conf_3d: float = 0.55                         # keypoints less certain (either view) are not lifted
+    min_conf_3d: float = 0.2                          # keypoints less certain (either view) are not lifted
     max_reproj_px: float = 1.5                        # triangulation reprojection error allowed
     radius_depth_ratio: tuple[float, float] = (0.72, 1.4)  # apparent radius / (f R / z) to lift a marker
+    max_view_mismatch: float = 0.22                   # left/right radius and area (sqrt) may differ by this
     not_marker_ratio: float = 1.9                     # above: the blob is not a marker at all (2D dropped)
     min_keypoints: int = 2                            # fewer 2D keypoints left: hand not detected
-    fill_window_s: float = 4.0                        # rigid fill from frames at most this far away
+    fill_window_s: float = 30.0                       # rigid fill from frames at most this far away
     max_gap_s: float = 0.5                            # gaps up to this long are interpolated
     hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
     sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
@@ -365,9 +366,15 @@ def _lift(rig: StereoRig, backend: HandBackend, det: HandDetection, left: np.nda
         not_marker = np.isfinite(ratio_l) & (ratio_l > cfg.not_marker_ratio)
         ok &= (ratio_l >= lo) & (ratio_l <= hi)
         if match is not None and match.radius_px is not None:
+            # an occluder that cuts a marker differently in the two views shifts its two centroids
+            # differently: lift only markers both views show alike
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio_r = np.asarray(match.radius_px, float) / r_exp
-            ok &= (ratio_r >= lo) & (ratio_r <= hi)
+                ok &= (ratio_r >= lo) & (ratio_r <= hi)
+                tol = cfg.max_view_mismatch
+                ok &= np.abs(np.log(np.asarray(match.radius_px, float) / det.radius_px)) <= tol
+                if det.area_px is not None and match.area_px is not None:
+                    ok &= np.abs(0.5 * np.log(np.asarray(match.area_px, float) / det.area_px)) <= tol
     pts[ok] = p[ok]
     return pts, not_marker
 

@@ -63,7 +63,7 @@ KINDS: dict[str, KindInfo] = {
     "pen": KindInfo(("length", "diameter"), ("body",), description="rigid pen lying on the table"),
     "cup": KindInfo(CYLINDER, ("body", "mouth"), (), {"wall_m": 0.003}, description="open pen cup"),
     "basket": KindInfo(
-        CUBOID, ("body", "rim", "wall_py", "wall_ny", "wall_px", "wall_nx"), (), {"wall_m": 0.006},
+        CUBOID, ("body", "rim", "wall_py", "wall_ny"), (), {"wall_m": 0.006},
         "woven open basket, resting mouth down; flipping it turns the mouth up; 'wall_py'/'wall_ny' "
         "are the centres of the long walls' outer faces (+-y, half height)"),
 }

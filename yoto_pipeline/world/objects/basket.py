@@ -59,8 +59,6 @@ def build_basket(ctx: ObjectContext) -> ObjectXml:
         ctx.site("rim", (0.0, 0.0, 0.0), fmt(MOUTH_DOWN)),
         ctx.site("wall_py", (0.0, hy, H / 2)),
         ctx.site("wall_ny", (0.0, -hy, H / 2)),
-        ctx.site("wall_px", (hx, 0.0, H / 2)),
-        ctx.site("wall_nx", (-hx, 0.0, H / 2)),
         "</body>",
     ])
     # interior: from the floor's inner face towards the mouth (the rim frame's z)
