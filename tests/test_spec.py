@@ -15,6 +15,9 @@ from yoto_pipeline.spec import KINDS, SpecError, load_task, task_json_schema
 from yoto_pipeline.spec.loader import discover_task_files
 from yoto_pipeline.spec.semantics import cron_problem
 
+# Frame lists grow as builders gain frames; the messages quote the current table.
+DRAWER_FRAMES = list(KINDS["drawer"].frames)
+
 REPO = Path(__file__).resolve().parents[1]
 TASKS = REPO / "task_specs"
 BAD = Path(__file__).resolve().parent / "bad_specs"
@@ -324,7 +327,7 @@ CORPUS = {
          "      R: {ref: lidded_box/lid, pos: [0, -0.085, 0.019], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}\n")),
     "unknown_frame.yaml": (
         [(120, "teaching.keyframes[0].R.ref", "object 'drawer' of kind 'drawer' has no frame 'knob'; expected one of "
-                                              "['body', 'handle', 'inner']")],
+                                              f"{DRAWER_FRAMES}")],
         ("ref: drawer/knob", "ref: drawer/handle")),
     "unknown_joint.yaml": (
         [(69, "substeps[1].success.of[0].joint", "object 'drawer' of kind 'drawer' has no joint 'hinge'; expected one "
@@ -372,7 +375,7 @@ CORPUS = {
         ("type: raised", "type: lifted")),
     "predicate_frame.yaml": (
         [(87, "substeps[3].success.of[0].ref", "object 'drawer' of kind 'drawer' has no frame 'tray'; expected one of "
-                                               "['body', 'handle', 'inner']")],
+                                               f"{DRAWER_FRAMES}")],
         ("ref: drawer/tray", "ref: drawer/inner")),
     "color_range.yaml": (
         [(16, "objects[0].instances[1].color", "color components must lie in [0, 1], got [0.8, 0.25, 1.25]")],
@@ -493,7 +496,8 @@ def test_predicates_take_frames_except_joint_and_particles(tmp_path):
         load_task(_write(tmp_path, bad))
     assert [(i.path, i.message) for i in err.value.issues] == [
         ("substeps[1].success.of[0].object",
-         "object 'lidded_box' of kind 'lidded_box' has no frame 'handle'; expected one of ['body', 'lid']")]
+         "object 'lidded_box' of kind 'lidded_box' has no frame 'handle'; expected one of "
+         f"{list(KINDS['lidded_box'].frames)}")]
     joint = (TASKS / "open_box.yaml").read_text().replace(
         "{type: joint, object: flap_box, joint: flap_long_a, min: 150}\n        - {type: joint, object: flap_box, "
         "joint: flap_long_b, min: 150}\n  - name: close_to_short_flaps",
