@@ -12,9 +12,12 @@ closed and maybe carrying one):
    enough for a trustworthy disparity, and above the table plane;
 3. per fingertip, a robust distance to those points (the k-th nearest, so a few stray matches do not
    count);
-4. a hysteresis on the number of touching fingertips (closer than touch_on_m to close, farther than
-   touch_off_m to open again), then runs shorter than min_duration_frames are merged into their
-   neighbours, so the state does not flicker.
+4. the same distance to the observed objects' clouds (the first frame's segmentation), an object
+   a hand closed on being carried along with that hand (ContactTracker);
+5. a hysteresis on the number of touching fingertips (closer than touch_on to close, farther than
+   touch_off to open again; a carrying hand also opens when its fingers spread: it let go), then
+   runs shorter than min_duration_frames are merged into their neighbours, so the state does not
+   flicker.
 """
 from __future__ import annotations
 
@@ -33,10 +36,16 @@ from .stereo import SGBMParams, StereoRig
 class ContactConfig:
     touch_on_m: float = 0.032        # fingertip (marker centre) to object points: touching below this
     touch_off_m: float = 0.042       # ... and no longer touching above this
+    touch_on_model_m: float = 0.024  # the same against the observed object clouds (cleaner than
+    touch_off_model_m: float = 0.034  # one frame's stereo, so tighter)
+    kth_model: int = 3
+    grip_close_m: float = 0.006      # fingers closing this much on a touched object: it is carried
+    release_spread_m: float = 0.012  # a carrying hand whose fingertips spread this much has let go
+    stereo_gate_m: float = 0.06      # with observed objects, stereo evidence counts this near one only
     min_fingertips: int = 1          # touching fingertips needed for "closed"
-    kth_point: int = 4               # robust nearest distance: the k-th nearest object point
+    kth_point: int = 10              # robust nearest distance: the k-th nearest object point
     min_duration_frames: int = 3     # shorter runs of one state are merged into their neighbours
-    window_margin_m: float = 0.06    # window = the hand's markers' box plus this much around
+    window_margin_m: float = 0.05    # window = the fingertips' box plus this much around
     depth_margin_m: float = 0.15     # depths searched: the hand's markers' depths +- this
     table_z_m: float = 0.0           # table plane (world z); points below table_z + table_eps are table
     table_eps_m: float = 0.012
@@ -49,7 +58,7 @@ class ContactConfig:
     marker_s_dilate_px: int = 3      # ... with this margin
     texture_min: float = 2.5         # mean |d/dx| gray level in the matching block
     gate_m: float = 0.15             # check only when the hand is this near an observed object
-    max_points: int = 6000
+    max_points: int = 4000
 
 
 def _chroma(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,10 +113,11 @@ def object_points_near_hand(rig: StereoRig, left: np.ndarray, right: np.ndarray,
                             hand_xyz: np.ndarray, marker_uv: np.ndarray, marker_r: np.ndarray,
                             config: ContactConfig = ContactConfig(),
                             params: SGBMParams | None = None) -> np.ndarray:
-    """World points (N, 3) of what is around one hand in this frame and is neither glove, marker
-    nor table: local StereoSGBM in a window around hand_uv (its keypoints, left pixels) searching
-    depths around hand_xyz (its keypoints' world points). marker_uv/marker_r: all markers seen in
-    the frame (both hands; left pixels and radii) to exclude."""
+    """World points (N, 3) of what is around one hand's fingertips in this frame and is neither
+    glove, marker nor table: local StereoSGBM in a window around hand_uv (the fingertips' left
+    pixels) searching depths around hand_xyz (their world points), kept within window_margin_m of
+    them. marker_uv/marker_r: all markers seen in the frame (both hands; left pixels and radii) to
+    exclude."""
     uv = np.asarray(hand_uv, float).reshape(-1, 2)
     uv = uv[np.isfinite(uv).all(axis=1)]
     xyz = np.asarray(hand_xyz, float).reshape(-1, 3)
@@ -150,7 +160,8 @@ def object_points_near_hand(rig: StereoRig, left: np.ndarray, right: np.ndarray,
             cv2.circle(discs, (int(round(cx)), int(round(cy))), int(np.ceil(r)), 1, -1)
         keep &= discs == 0
     pts = win.points_world(keep)
-    pts = pts[pts[:, 2] > config.table_z_m + config.table_eps_m]
+    lo, hi = xyz.min(axis=0) - config.window_margin_m, xyz.max(axis=0) + config.window_margin_m
+    pts = pts[(pts[:, 2] > config.table_z_m + config.table_eps_m) & (pts >= lo).all(axis=1) & (pts <= hi).all(axis=1)]
     if len(pts) > config.max_points:
         pts = pts[np.linspace(0, len(pts) - 1, config.max_points).astype(int)]
     return pts
@@ -174,24 +185,139 @@ def fingertip_distances(tips: np.ndarray, points: np.ndarray, k: int = 4) -> np.
     return out
 
 
-class GripHysteresis:
-    """Causal open/closed state from per-frame fingertip distances (None: not measured this frame,
-    the state is held)."""
+def _rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """R, t with dst ~ src @ R.T + t from >= 3 non-collinear pairs (Kabsch), a translation from
+    1-2 pairs, None from none."""
+    if len(src) >= 3:
+        cs, cd = src.mean(axis=0), dst.mean(axis=0)
+        U, S, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
+        if S[1] > 1e-6 * max(S[0], 1e-12):
+            d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+            R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+            return R, cd - cs @ R.T
+    if len(src) >= 1:
+        return np.eye(3), (dst - src).mean(axis=0)
+    return None
 
-    def __init__(self, config: ContactConfig = ContactConfig()):
+
+class ContactTracker:
+    """Causal open/closed state of both hands from hand-object contact.
+
+    Two kinds of evidence, per fingertip: the local stereo points of the frame (object_points_near_
+    hand; None where not measured) and the observed objects' clouds (ObjectObservation, first
+    frame). A hand closes when min_fingertips fingertips touch (stereo distance <= touch_on_m or
+    object-cloud distance <= touch_on_model_m). If its fingers then close on the object touched
+    (their mutual distances shrink by grip_close_m), the object is carried along with the hand's
+    rigid motion (Kabsch on the markers seen in consecutive frames), so its cloud stays where the
+    object is; a touch without closing (a push) carries nothing. A closed hand opens when no
+    fingertip is within the off distances, or, carrying, when it lets go: its fingers open (the
+    measured fingertips' mutual distances grow by release_spread_m beyond their least since the
+    grasp) and the object stays where it was put.
+    """
+
+    def __init__(self, clouds: dict[str, np.ndarray] | None = None, config: ContactConfig = ContactConfig()):
         self.config = config
-        self.closed = False
+        self.clouds = {k: np.asarray(v, float).copy() for k, v in (clouds or {}).items()}
+        self.closed: dict[str, bool] = {}
+        self.attached: dict[str, str] = {}               # hand -> object carried
+        self._last: dict[str, np.ndarray] = {}           # hand -> last frame's measured markers
+        self._least: dict[str, np.ndarray] = {}          # hand -> least pairwise tip distances since grasp
+        self._onset: dict[str, tuple] = {}               # hand -> (pairwise tip, tip-object distances) at contact
+        self._pending: dict[str, str] = {}               # hand -> object touched, carried once closed on
 
-    def update(self, distances: np.ndarray | None) -> bool:
-        if distances is None:
-            return self.closed
-        d = np.asarray(distances, float)
+    def is_closed(self, hand: str) -> bool:
+        return self.closed.get(hand, False)
+
+    def model_distances(self, tips: np.ndarray) -> tuple[np.ndarray, str | None]:
+        """Per fingertip, the distance to the nearest observed object's cloud, and that object."""
+        best, name = np.full(len(tips), np.inf), None
+        for obj, cloud in self.clouds.items():
+            d = fingertip_distances(tips, cloud, min(self.config.kth_model, len(cloud)))
+            if np.nanmin(np.where(np.isnan(d), np.inf, d), initial=np.inf) < np.nanmin(
+                    np.where(np.isnan(best), np.inf, best), initial=np.inf):
+                name = obj
+            best = np.fmin(best, d)
+        return best, name
+
+    def _carry(self, hand: str, measured: np.ndarray) -> None:
+        obj = self.attached.get(hand)
+        last = self._last.get(hand)
+        if obj is None or last is None or obj not in self.clouds:
+            return
+        common = np.isfinite(last).all(axis=1) & np.isfinite(measured).all(axis=1)
+        fit = _rigid(last[common], measured[common])
+        if fit is not None:
+            self.clouds[obj] = self.clouds[obj] @ fit[0].T + fit[1]
+
+    @staticmethod
+    def _pairs(measured: np.ndarray) -> np.ndarray:
+        tips = measured[1:]
+        d = np.linalg.norm(tips[:, None] - tips[None], axis=2)
+        return d[np.triu_indices(len(tips), 1)]
+
+    def _closed_on(self, hand: str, measured: np.ndarray, md: np.ndarray) -> bool:
+        """Whether the fingers have closed since the contact began: their mutual distances shrank
+        by grip_close_m on average, or the touching fingertips came closer to the object by as
+        much (when only one side of the hand is in view)."""
+        onset = self._onset.get(hand)
+        if onset is None:
+            return False
+        pairs, d0 = onset
+        shrunk = pairs - self._pairs(measured)
+        ok = np.isfinite(shrunk)
+        if ok.any() and np.mean(shrunk[ok]) >= self.config.grip_close_m:
+            return True
+        near = np.isfinite(d0) & (d0 <= self.config.touch_off_model_m) & np.isfinite(md)
+        return bool(near.any() and np.mean(d0[near] - md[near]) >= 0.5 * self.config.grip_close_m)
+
+    def _opened(self, hand: str, measured: np.ndarray) -> bool:
+        pair = self._pairs(measured)
+        least = self._least.get(hand)
+        if least is None:
+            self._least[hand] = pair
+            return False
+        grown = pair - least
+        ok = np.isfinite(grown)
+        self._least[hand] = np.fmin(least, pair)
+        return bool(ok.sum() >= 1 and np.mean(grown[ok]) >= self.config.release_spread_m)
+
+    def update(self, hand: str, measured: np.ndarray | None, tips: np.ndarray | None,
+               stereo: np.ndarray | None) -> tuple[bool, np.ndarray]:
+        """One frame of one hand. measured: (6, 3) markers lifted this frame (NaN where not), None
+        when the hand is not seen (the state is held); tips: (5, 3) fingertips to test (measured or
+        filled); stereo: (5,) stereo distances, None where not measured. Returns (closed, the
+        fingertips' distances: the smaller of the stereo and the object-cloud one)."""
         c = self.config
-        if self.closed:
-            self.closed = int(np.sum(d <= c.touch_off_m)) >= c.min_fingertips
+        if measured is None or tips is None or not np.isfinite(tips).any():
+            return self.is_closed(hand), np.full(5, np.nan)
+        self._carry(hand, measured)
+        self._last[hand] = measured.copy()
+        st = np.full(len(tips), np.inf) if stereo is None else np.where(np.isnan(stereo), np.inf, stereo)
+        md, nearest = self.model_distances(tips)
+        md = np.where(np.isnan(md), np.inf, md)
+        if self.clouds:  # one frame's stereo counts only near an observed object (edge fattening
+            st = np.where(md <= c.stereo_gate_m, st, np.inf)  # on a plain table fakes points)
+        closed = self.is_closed(hand)
+        if closed and hand in self.attached:
+            if self._opened(hand, measured):  # fingers opened: the object stays where it is
+                closed = False
+        elif closed:
+            closed = int(np.sum((st <= c.touch_off_m) | (md <= c.touch_off_model_m))) >= c.min_fingertips
+            pending = self._pending.get(hand)
+            if closed and pending is not None and self._closed_on(hand, measured, md):
+                self.attached[hand] = pending  # the fingers closed on it: carried from now on
+                self._least[hand] = self._pairs(measured)
         else:
-            self.closed = int(np.sum(d <= c.touch_on_m)) >= c.min_fingertips
-        return self.closed
+            closed = int(np.sum((st <= c.touch_on_m) | (md <= c.touch_on_model_m))) >= c.min_fingertips
+            if closed:
+                self._onset[hand] = (self._pairs(measured), md.copy())
+                if nearest is not None and np.min(md) <= c.touch_off_model_m and nearest not in self.attached.values():
+                    self._pending[hand] = nearest
+        if not closed:
+            for store in (self.attached, self._least, self._onset, self._pending):
+                store.pop(hand, None)
+        self.closed[hand] = closed
+        return closed, np.fmin(st, md)
 
 
 def remove_short_runs(state: np.ndarray, min_frames: int) -> np.ndarray:

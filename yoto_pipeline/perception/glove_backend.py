@@ -27,6 +27,7 @@ from .errors import PerceptionError
 from .stereo import StereoRig
 
 _HUE_PERIOD = 180  # OpenCV 8-bit hue range
+_MIN_HUE_GAP = 8.0  # OpenCV units (16 deg) between any two marker hues
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,9 @@ class GloveConfig:
     s_min: int = 130                       # saturation of a marker's core pixels
     v_min: int = 50                        # value of a marker's core pixels
     soft_s: tuple[int, int] = (95, 215)    # saturation ramp of the sub-pixel membership weight
-    s_split: int = 228                     # a blob too big for a marker is split again at this saturation
+    s_split: int = 228                     # marker cores (pure colours) are at least this saturated; a
+    min_core_px: int = 3                   # blob needs this many such pixels, and one too big for a
+                                           # marker is split again at s_split
     hue_tol: float | None = None           # core hue tolerance; default 0.42 x the palette's least hue gap
     min_area_px: int = 4
     max_radius_px: float = 30.0
@@ -86,6 +89,11 @@ class GloveBackend:
         gaps = np.abs(flat[:, None] - flat[None, :]) % _HUE_PERIOD
         gaps = np.minimum(gaps, _HUE_PERIOD - gaps) + np.eye(len(flat)) * _HUE_PERIOD
         least = float(gaps.min())
+        if least < _MIN_HUE_GAP:
+            i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+            names = [f"{HANDS[k // N_KEYPOINTS]} {KEYPOINTS[k % N_KEYPOINTS]}" for k in (i, j)]
+            raise PerceptionError(f"markers {names[0]} and {names[1]} are only {2 * least:.1f} deg apart in hue; "
+                                  f"the detector needs >= {2 * _MIN_HUE_GAP:.0f} deg", source="glove palette")
         self.hue_tol = float(self.config.hue_tol if self.config.hue_tol is not None else 0.42 * least)
         if 2 * self.hue_tol >= least:
             raise PerceptionError(f"hue tolerance {self.hue_tol:.1f} is too wide for the palette's least hue gap "
@@ -250,6 +258,9 @@ class GloveBackend:
             aspect = max(w, h) / max(min(w, h), 1)
             ok = r_eq <= cfg.max_radius_px and max(w, h) <= 2.6 * cfg.max_radius_px
             ok = ok and (area < 12 or (cfg.fill_range[0] <= fill <= cfg.fill_range[1] and aspect <= cfg.max_aspect))
+            if ok:  # a marker is a pure colour: its core is saturated beyond any object colour
+                comp_s = hsv[by + y:by + y + h, bx + x:bx + x + w, 1][labels[y:y + h, x:x + w] == j]
+                ok = int(np.count_nonzero(comp_s >= cfg.s_split)) >= min(cfg.min_core_px, max(1, area // 4))
             if ok:
                 c = {"x": cents[j][0] + bx, "y": cents[j][1] + by, "r": r_eq, "area": int(area), "fill": fill,
                      "box": (x + bx, y + by, w, h), "labels": labels, "j": j, "roi": (bx, by)}

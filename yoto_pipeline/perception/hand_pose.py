@@ -49,10 +49,11 @@ def is_rotation(R: np.ndarray, tol: float = 1e-6) -> np.ndarray:
 
 
 def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """Geodesic angle (degrees) between rotations, elementwise over leading dimensions."""
+    """Geodesic angle (degrees) between rotations, elementwise over leading dimensions (from the
+    chordal distance |Ra - Rb|_F = 2 sqrt(2) sin(angle / 2): well conditioned at small angles)."""
     Ra, Rb = np.asarray(Ra, float), np.asarray(Rb, float)
-    tr = np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1)
-    return np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
+    chord = np.linalg.norm(Ra - Rb, axis=(-2, -1)) / (2.0 * np.sqrt(2.0))
+    return np.degrees(2.0 * np.arcsin(np.clip(chord, 0.0, 1.0)))
 
 
 def slerp_rotations(R0: np.ndarray, R1: np.ndarray, s: np.ndarray) -> np.ndarray:

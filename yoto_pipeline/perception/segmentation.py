@@ -27,10 +27,7 @@ import numpy as np
 from ..spec.kinds import KINDS
 from ..spec.loader import LoadedTask
 from ..world.camera import StereoCalibration
-
-
-class PerceptionError(RuntimeError):
-    """Perception could not produce a result; the message says where (file, frame, hand, object)."""
+from .errors import PerceptionError
 
 
 # --------------------------------------------------------------------------- inputs and outputs
@@ -235,9 +232,10 @@ class GeometricParams:
     voxel_m: float = 0.004
     plane_search_m: float = 0.04       # RANSAC only among points this close to the calibrated table height
     plane_distance_m: float = 0.006    # RANSAC inlier distance
-    plane_max_tilt_deg: float = 10.0
-    min_plane_points: int = 200
-    min_height_m: float = 0.008        # points at most this high above the plane are table
+    plane_max_tilt_deg: float = 5.0
+    min_plane_fraction: float = 0.03   # RANSAC inliers needed, as a fraction of the image's pixels
+    min_points: int = 200
+    min_height_m: float = 0.007        # points at most this high above the plane are table
     max_height_m: float = 0.6
     search_margin_m: float = 0.05      # how far outside its expected footprint an object's points may lie
     dbscan_eps_m: float = 0.012
@@ -259,25 +257,30 @@ class GeometricSegmenter:
         self.params = params
 
     # -- steps, each usable on its own
-    def table_plane(self, points: np.ndarray) -> tuple[np.ndarray, str, int]:
-        """(plane, how, inliers): RANSAC among the points near the calibrated table height, accepted
-        when horizontal within plane_max_tilt_deg and supported by min_plane_points; otherwise the
-        calibration's own table plane z = 0 ('calibration')."""
+    def table_plane(self, points: np.ndarray, n_pixels: int) -> tuple[np.ndarray, str, int]:
+        """(plane, how, inliers): open3d RANSAC among the points near the table height the calibration
+        defines (the world's z = 0), refined by least squares over its inliers; accepted when it is
+        horizontal within plane_max_tilt_deg and its inliers cover min_plane_fraction of the image.
+        A textureless table gives too few trustworthy points for that, and then the calibration's own
+        plane z = 0 is used ('calibration')."""
         import open3d as o3d
 
         p = self.params
+        need = max(p.min_points, int(p.min_plane_fraction * n_pixels))
         near = points[np.abs(points[:, 2]) < p.plane_search_m]
-        if len(near) >= p.min_plane_points:
+        if len(near) >= need:
             o3d.utility.random.seed(p.seed)
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(near))
-            model, inliers = pcd.segment_plane(p.plane_distance_m, 3, p.ransac_iterations)
-            plane = np.asarray(model, float)
-            plane /= np.linalg.norm(plane[:3])
-            if plane[2] < 0:
-                plane = -plane
-            tilt = np.degrees(np.arccos(min(1.0, plane[2])))
-            if tilt <= p.plane_max_tilt_deg and len(inliers) >= p.min_plane_points:
-                return plane, "ransac", len(inliers)
+            _, inliers = pcd.segment_plane(p.plane_distance_m, 3, p.ransac_iterations)
+            inl = near[np.asarray(inliers, int)]
+            centre = inl.mean(axis=0)
+            normal = np.linalg.svd(inl - centre, full_matrices=False)[2][2]
+            if normal[2] < 0:
+                normal = -normal
+            plane = np.append(normal, -normal @ centre)
+            tilt = np.degrees(np.arccos(min(1.0, normal[2])))
+            if tilt <= p.plane_max_tilt_deg and len(inl) >= need:
+                return plane, "ransac", len(inl)
         return np.array([0.0, 0.0, 1.0, 0.0]), "calibration", 0
 
     def segment(self, pair: StereoPair, targets: list[ObjectTarget]) -> Segmentation:
@@ -287,10 +290,10 @@ class GeometricSegmenter:
         if not targets:
             raise PerceptionError(f"{pair.where()}: no objects to look for")
         points, colors, _ = stereo_cloud(pair, p.stereo)
-        if len(points) < p.min_plane_points:
+        if len(points) < p.min_points:
             raise PerceptionError(f"{pair.where()}: stereo matching found only {len(points)} trustworthy "
                                   f"points; is the pair rectified and the calibration right?")
-        plane, how, n_inliers = self.table_plane(points)
+        plane, how, n_inliers = self.table_plane(points, pair.calibration.width * pair.calibration.height)
         height = points @ plane[:3] + plane[3]
         keep = (height > p.min_height_m) & (height < p.max_height_m)
         points, colors, height = points[keep], colors[keep], height[keep]
@@ -354,15 +357,20 @@ class GeometricSegmenter:
         return Segmentation(out, out_c, scene, scene_colors, plane, diagnostics)
 
 
-BACKENDS: dict[str, type] = {"geometric": GeometricSegmenter}
+SEGMENTERS: dict[str, type] = {"geometric": GeometricSegmenter}
 
 
-def make_backend(backend: str | SegmentationBackend = "geometric") -> SegmentationBackend:
-    """A backend by name, or the given object if it already implements SegmentationBackend."""
+def register_segmenter(name: str, factory: type) -> None:
+    """Make a segmentation backend available by name (e.g. a learned segmenter)."""
+    SEGMENTERS[name] = factory
+
+
+def make_segmenter(backend: str | SegmentationBackend = "geometric") -> SegmentationBackend:
+    """A segmentation backend by name, or the given object if it already implements SegmentationBackend."""
     if isinstance(backend, str):
-        if backend not in BACKENDS:
-            raise PerceptionError(f"unknown segmentation backend {backend!r}; expected one of {sorted(BACKENDS)}")
-        return BACKENDS[backend]()
+        if backend not in SEGMENTERS:
+            raise PerceptionError(f"unknown segmentation backend {backend!r}; expected one of {sorted(SEGMENTERS)}")
+        return SEGMENTERS[backend]()
     if not isinstance(backend, SegmentationBackend):
         raise PerceptionError(f"{backend!r} is not a segmentation backend (needs .name and .segment(pair, targets))")
     return backend

@@ -224,8 +224,8 @@ class StereoRig:
     def _init_rectification(self) -> None:
         size = (self.width, self.height)
         R1, R2, P1, P2, _Q, _r1, _r2 = cv2.stereoRectify(
-            self.K_left, self.dist_left, self.K_right, self.dist_right, size, self.R, self.t,
-            flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+            self.K_left, self.dist_left.reshape(1, -1), self.K_right, self.dist_right.reshape(1, -1), size,
+            self.R, self.t.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
         self.R_rect = R1
         self.f_rect = float(P1[0, 0])
         self.c_rect = (float(P1[0, 2]), float(P1[1, 2]))

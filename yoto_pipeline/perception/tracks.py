@@ -32,7 +32,7 @@ import numpy as np
 from ..world.camera import StereoCalibration
 from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, RING_TIP, WRIST, HandBackend,
                        HandDetection, check_detection, make_backend)
-from .contact import (ContactConfig, GripHysteresis, fingertip_distances, near_objects, object_clouds,
+from .contact import (ContactConfig, ContactTracker, fingertip_distances, near_objects, object_clouds,
                       object_points_near_hand, remove_short_runs)
 from .errors import PerceptionError
 from .hand_pose import slerp_rotations, tcp_rotation
@@ -47,7 +47,7 @@ SCHEMA = "yoto.hand_tracks/1"
 @dataclass(frozen=True)
 class TrackingConfig:
     z_range_m: tuple[float, float] = (0.2, 3.0)      # depths a hand can be at (m, left optical axis)
-    min_conf_3d: float = 0.2                          # keypoints less certain (either view) are not lifted
+    min_conf_3d: float = 0.05                         # keypoints less certain (either view) are not lifted
     max_reproj_px: float = 1.5                        # triangulation reprojection error allowed
     radius_depth_ratio: tuple[float, float] = (0.72, 1.4)  # apparent radius / (f R / z) to lift a marker
     max_view_mismatch: float = 0.22                   # left/right radius and area (sqrt) may differ by this
@@ -274,21 +274,21 @@ def fill_markers(points: np.ndarray, window: int, causal: bool = False) -> tuple
     return out, filled
 
 
-def _fill_last(history: list[np.ndarray], window: int) -> np.ndarray:
+def _fill_last(history: list[np.ndarray], window: int, last_seen: np.ndarray) -> np.ndarray:
     """The last frame's (6, 3) markers with the missing ones carried from the latest earlier frame
-    (within window frames) that has them: the causal fill used for contact during the pass."""
+    (within window frames) that measured them (last_seen: per marker, that frame's index in
+    history, -1 if none): the causal fill used for contact during the pass."""
     cur = history[-1].copy()
+    now = len(history) - 1
     missing = np.flatnonzero(~np.isfinite(cur).all(axis=1))
     if not len(missing) or not np.isfinite(cur).any():
         return cur
     for m in missing:
-        for back in range(2, min(window, len(history) - 1) + 2):
-            ref = history[-back]
-            if np.isfinite(ref[m]).all():
-                p = _carry(ref, history[-1], m)
-                if p is not None:
-                    cur[m] = p
-                break
+        r = int(last_seen[m])
+        if 0 <= r < now and now - r <= window:
+            p = _carry(history[r], history[-1], m)
+            if p is not None:
+                cur[m] = p
     return cur
 
 
@@ -434,7 +434,8 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     cols: dict[str, dict[str, list]] = {h: {k: [] for k in ("kp", "conf", "chir", "det", "p3", "mono", "dist")}
                                         for h in HANDS}
     grips: dict[str, list[bool]] = {h: [] for h in HANDS}
-    hyst = {h: GripHysteresis(cfg.contact) for h in HANDS}
+    contact = ContactTracker(clouds, cfg.contact)
+    last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
     it: Iterator = iter(frames)
     if progress is True:
         from tqdm import tqdm
@@ -484,30 +485,31 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 c["p3"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["mono"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["dist"].append(np.full(len(FINGERTIP_IDX), np.nan))
-                grips[hand].append(hyst[hand].update(None))
+                grips[hand].append(contact.update(hand, None, None, None)[0])
                 continue
             c["kp"].append(d.keypoints.copy())
             c["conf"].append(d.confidence.copy())
             c["chir"].append(float(d.chirality_score))
             c["det"].append(True)
             c["p3"].append(lifted[hand])
+            seen3 = np.isfinite(lifted[hand]).all(axis=1)
             c["mono"].append(_mono_points(rig, det_backend, d, cfg))
             # contact, causally: this frame's markers plus those carried from the recent past
-            now = _fill_last(c["p3"], window)
+            now = _fill_last(c["p3"], window, last_seen[hand])
+            last_seen[hand][seen3] = f
             tips = now[list(FINGERTIP_IDX)]
-            dist = np.full(len(FINGERTIP_IDX), np.nan)
+            stereo = None
             centre = np.nanmean(tips, axis=0) if np.isfinite(tips).any() else np.full(3, np.nan)
-            needed = hyst[hand].closed or not clouds or near_objects(centre, clouds, cfg.contact.gate_m)
+            needed = contact.is_closed(hand) or not clouds or near_objects(centre, contact.clouds, cfg.contact.gate_m)
             if needed and np.isfinite(tips).any():
-                known = np.isfinite(now).all(axis=1)
-                uv = np.concatenate([d.keypoints[d.seen], rig.project(now[known & ~d.seen], "left")])
-                pts = object_points_near_hand(rig, left, right, uv, now[known], all_uv, all_r, cfg.contact)
-                dist = fingertip_distances(tips, pts, cfg.contact.kth_point)
-                grips[hand].append(hyst[hand].update(np.where(np.isnan(dist), np.inf, dist)))
-            elif needed:
-                grips[hand].append(hyst[hand].update(None))
-            else:
-                grips[hand].append(hyst[hand].update(np.full(len(FINGERTIP_IDX), np.inf)))
+                tip_known = np.isfinite(tips).all(axis=1)
+                tip_seen = d.seen[list(FINGERTIP_IDX)]
+                uv = np.concatenate([d.keypoints[list(FINGERTIP_IDX)][tip_seen & tip_known],
+                                     rig.project(tips[tip_known & ~tip_seen], "left")])
+                pts = object_points_near_hand(rig, left, right, uv, tips[tip_known], all_uv, all_r, cfg.contact)
+                stereo = fingertip_distances(tips, pts, cfg.contact.kth_point)
+            closed, dist = contact.update(hand, lifted[hand], tips, stereo)
+            grips[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
             progress(f + 1, n_frames)
@@ -551,8 +553,8 @@ def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: 
     the named backend ("glove", "mediapipe", or a HandBackend instance) and, for contact, the
     object observation of the first frame (None: contact is checked wherever the hand is seen)."""
     source = str(getattr(raw, "folder", "") or "")
-    return track_frames(_pairs(raw, source), raw.calibration, float(raw.fps), int(raw.n_frames), backend, objects, config,
-                        backend_options, progress, source)
+    return track_frames(_pairs(raw, source), raw.calibration, float(raw.fps), int(raw.n_frames), backend, objects,
+                        config, backend_options, progress, source)
 
 
 def _pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:

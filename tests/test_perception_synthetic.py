@@ -1,0 +1,271 @@
+"""hand_tracks on rendered images: a pick_box workcell with two marker gloves (mocap bodies with the
+glove.PALETTES spheres) moved along known poses, filmed by the workcell's binocular camera, encoded
+to mp4 and decoded again (compression included) through the raw_video folder contract, then
+tracked. Checks 2D detection, stereo lifting (mm against the known marker positions), Algorithm 1
+against the known rotations, the monocular estimate, dropouts, grip from contact, and speed."""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import imageio_ffmpeg  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from yoto_pipeline.demo import glove  # noqa: E402
+from yoto_pipeline.demo.ingest import load_raw_video  # noqa: E402
+from yoto_pipeline.perception import PerceptionError, track_hands  # noqa: E402
+from yoto_pipeline.perception.glove_backend import GloveBackend  # noqa: E402
+from yoto_pipeline.perception.hand_pose import rotation_angle_deg  # noqa: E402
+from yoto_pipeline.perception.stereo import StereoRig  # noqa: E402
+from yoto_pipeline.perception.tracks import HandTracks  # noqa: E402
+from yoto_pipeline.spec import load_task  # noqa: E402
+from yoto_pipeline.world.camera import calibration  # noqa: E402
+from yoto_pipeline.world.render import SceneRenderer  # noqa: E402
+from yoto_pipeline.world.scene import build_scene  # noqa: E402
+
+FIXTURE = Path(__file__).resolve().parent / "fixtures" / "pick_box.yaml"
+FPS = 20.0
+
+# Marker centres in the hand (TCP-equivalent) frame: z along the fingers, y the palm normal (back of
+# the hand at +y); the fingertip mean is the origin; index at -x, ring at +x and the wrist at their
+# jaw coordinate, so Alg.1 @ HAND_TO_TCP is exactly the hand frame.
+YF = 0.0025
+MARKERS_LOCAL = {"wrist": (0.0, YF, -0.15), "thumb_tip": (-0.06, -0.01, -0.03), "index_tip": (-0.025, YF, 0.0),
+                 "middle_tip": (0.0, YF, 0.04), "ring_tip": (0.025, YF, 0.0), "pinky_tip": (0.06, YF, -0.01)}
+LOCAL = np.array([MARKERS_LOCAL[m] for m in glove.MARKERS])
+HIDDEN = (0.0, 0.0, -5.0)
+
+
+def _glove_xml(hand: str) -> str:
+    g = " ".join(str(c) for c in glove.GLOVE_BASE_RGB) + " 1"
+    vis = 'contype="0" conaffinity="0" group="2"'
+    yb = YF - 0.013
+    out = [f'<body name="glove_{hand}" mocap="true" pos="{HIDDEN[0]} {HIDDEN[1]} {HIDDEN[2]}">',
+           f'<geom type="box" pos="0 {yb} -0.1" size="0.035 0.008 0.045" rgba="{g}" {vis}/>',
+           f'<geom type="capsule" fromto="0 -0.03 -0.175 0 -0.03 -0.38" size="0.022" rgba="{g}" {vis}/>']
+    for m, p in MARKERS_LOCAL.items():
+        c = " ".join(str(v) for v in glove.PALETTES[hand][m])
+        if m != "wrist":
+            base = (-0.03, yb, -0.1) if m == "thumb_tip" else (p[0] * 0.8, yb, -0.06)
+            out.append(f'<geom type="capsule" fromto="{base[0]} {base[1]} {base[2]} {p[0]} {p[1] - 0.013} '
+                       f'{p[2] - 0.004}" size="0.0065" rgba="{g}" {vis}/>')
+        out.append(f'<geom type="sphere" pos="{p[0]} {p[1]} {p[2]}" size="{glove.MARKER_RADIUS_M}" '
+                   f'rgba="{c} 1" {vis}/>')
+    out.append("</body>")
+    return "".join(out)
+
+
+def _rot(approach, jaw, twist_deg=0.0):
+    z = np.asarray(approach, float) / np.linalg.norm(approach)
+    y = np.asarray(jaw, float) - z * (np.dot(jaw, z))
+    y /= np.linalg.norm(y)
+    R = np.column_stack([np.cross(y, z), y, z])
+    c, s = np.cos(np.radians(twist_deg)), np.sin(np.radians(twist_deg))
+    return R @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+class GloveScene:
+    def __init__(self):
+        self.task = load_task(FIXTURE)
+        scene = build_scene(self.task)
+        xml = scene.xml.replace("</worldbody>", _glove_xml("L") + _glove_xml("R") + "</worldbody>")
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.calib = calibration(self.task.workcell.camera)
+        self.renderer = SceneRenderer(self.model, self.calib.width, self.calib.height)
+
+    def render(self, poses: dict[str, tuple | None]) -> tuple[np.ndarray, np.ndarray]:
+        for hand, pose in poses.items():
+            mid = self.model.body(f"glove_{hand}").mocapid[0]
+            if pose is None:
+                self.data.mocap_pos[mid] = HIDDEN
+                continue
+            q = np.zeros(4)
+            mujoco.mju_mat2Quat(q, np.asarray(pose[1], float).ravel())
+            self.data.mocap_pos[mid], self.data.mocap_quat[mid] = pose[0], q
+        mujoco.mj_forward(self.model, self.data)
+        return self.renderer.rgb(self.data, "left"), self.renderer.rgb(self.data, "right")
+
+    def write_raw_video(self, folder: Path, frames: list[tuple[np.ndarray, np.ndarray]]):
+        folder.mkdir(parents=True, exist_ok=True)
+        for i, which in enumerate(("left", "right")):
+            w = imageio_ffmpeg.write_frames(str(folder / f"{which}.mp4"), (self.calib.width, self.calib.height),
+                                            fps=FPS, codec="libx264", pix_fmt_out="yuv444p", macro_block_size=1,
+                                            quality=None, output_params=["-crf", "10"])
+            w.send(None)
+            for pair in frames:
+                w.send(np.ascontiguousarray(pair[i]))
+            w.close()
+        (folder / "calibration.json").write_text(self.calib.to_json())
+        return load_raw_video(folder)
+
+
+def _markers(pose) -> np.ndarray:
+    return np.asarray(pose[0]) + LOCAL @ np.asarray(pose[1]).T
+
+
+def _motion(n=30):
+    """Both hands moving and turning over the table; R hidden in frames 8-9 (short gap), L hidden
+    from frame 18 on (a dropout longer than max_gap_s, at the end of the video)."""
+    out = []
+    for i in range(n):
+        a = 2 * np.pi * i / (n - 1)
+        R = (np.array([0.05 + 0.06 * np.cos(a), -0.15 + 0.06 * np.sin(a), 0.22 + 0.04 * np.sin(2 * a)]),
+             _rot((0.5, 0.1 * np.sin(a), 0.85), (-0.85, 0.0, 0.5), 25 * np.sin(a)))
+        L = (np.array([-0.02 + 0.05 * np.sin(a), 0.17 + 0.04 * np.cos(a), 0.16 + 0.05 * np.cos(a)]),
+             _rot((0.7, -0.2, -0.5), (-0.6, 0.0, 0.2 + 0.3 * np.sin(a)), -20 * np.cos(a)))
+        out.append({"L": None if i >= 18 else L, "R": None if i in (8, 9) else R})
+    return out
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = GloveScene()
+    yield s
+    s.renderer.close()
+
+
+@pytest.fixture(scope="module")
+def moving(scene, tmp_path_factory):
+    poses = _motion()
+    frames = [scene.render(p) for p in poses]
+    raw = scene.write_raw_video(tmp_path_factory.mktemp("raw_moving"), frames)
+    t0, c0 = time.perf_counter(), time.process_time()
+    tracks = track_hands(raw, "glove", None)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return poses, raw, tracks, (raw.n_frames / wall, raw.n_frames / cpu)
+
+
+def test_2d_detection_on_decoded_frames(scene, moving):
+    poses, raw, tracks, _ = moving
+    rig = StereoRig(raw.calibration)
+    backend = GloveBackend()
+    errs = []
+    for f, left in enumerate(raw.iter_frames("left")):
+        dets = backend.detect(left, f)
+        for hand in ("L", "R"):
+            if poses[f][hand] is None:
+                assert hand not in dets, f"frame {f}: hand {hand} is out of view but was detected"
+                continue
+            d = dets[hand]
+            truth = rig.project(_markers(poses[f][hand]), "left")
+            errs += list(np.linalg.norm(d.keypoints[d.seen] - truth[d.seen], axis=1))
+    errs = np.array(errs)
+    assert len(errs) > 0.8 * 6 * (18 + 28)
+    assert np.median(errs) < 1.0 and np.percentile(errs, 95) < 2.5, (np.median(errs), np.percentile(errs, 95))
+    assert np.array_equal(tracks["L"].detected, [p["L"] is not None for p in poses])
+    assert np.array_equal(tracks["R"].detected, [p["R"] is not None for p in poses])
+
+
+def test_stereo_centre_beats_monocular(moving):
+    poses, raw, tracks, _ = moving
+    err, err_mono, err_marker = [], [], []
+    for hand in ("L", "R"):
+        tr = tracks[hand]
+        for f, p in enumerate(poses):
+            if p[hand] is None or tr.interpolated[f]:
+                continue
+            m = _markers(p[hand])
+            centre = m[1:].mean(axis=0)
+            assert np.allclose(centre, p[hand][0])  # the fingertip mean is the TCP position
+            err.append(np.linalg.norm(tr.center_3d[f] - centre) * 1000)
+            err_mono.append(np.linalg.norm(tr.center_mono_3d[f] - centre) * 1000)
+            ok = np.isfinite(tr.keypoints_3d[f]).all(axis=1)
+            err_marker += list(np.linalg.norm(tr.keypoints_3d[f][ok] - m[ok], axis=1) * 1000)
+    err, err_mono = np.array(err), np.array(err_mono)
+    assert len(err) >= 40
+    assert np.median(err) <= 3.0 and np.percentile(err, 95) <= 8.0, (np.median(err), np.percentile(err, 95))
+    assert np.median(err_marker) <= 4.0
+    assert np.median(err_mono) >= 3 * np.median(err), (np.median(err_mono), np.median(err))
+    assert np.median(err_mono) < 100  # a real estimate, not noise
+
+
+def test_rotation_by_algorithm1_matches_the_hand_pose(moving):
+    poses, raw, tracks, _ = moving
+    ang = []
+    for hand in ("L", "R"):
+        for f, p in enumerate(poses):
+            if p[hand] is not None:
+                ang.append(rotation_angle_deg(tracks[hand].rotation[f], p[hand][1]))
+    ang = np.array(ang)
+    assert np.median(ang) < 4.0 and np.percentile(ang, 90) < 10.0, (np.median(ang), np.percentile(ang, 90))
+
+
+def test_dropouts_interpolated_or_reported(moving):
+    poses, raw, tracks, _ = moving
+    R = tracks["R"]
+    assert R.interpolated[8] and R.interpolated[9] and not R.interpolated[7]
+    assert np.isfinite(R.center_3d[8:10]).all()
+    truth = np.array([poses[f]["R"][0] for f in (7, 10)])
+    assert np.linalg.norm(R.center_3d[8] - (2 * truth[0] + truth[1]) / 3) < 0.006
+    assert tracks.dropouts == [("L", 18, 29)]
+    assert np.isnan(tracks["L"].center_3d[18:]).all() and np.isnan(tracks["L"].keypoints_2d[18:]).all()
+    assert "hand L, frames 18-29" in tracks.summary()
+
+
+def test_tracks_roundtrip_and_speed(moving, tmp_path):
+    poses, raw, tracks, (wall_rate, cpu_rate) = moving
+    back = HandTracks.load(tracks.save(tmp_path / "hand_tracks.zarr"))
+    assert np.array_equal(back["R"].center_3d, tracks["R"].center_3d, equal_nan=True)
+    assert back.dropouts == tracks.dropouts
+    # >= 30 frame pairs/s is the target on an idle 2-core machine; CPU time is what this process used,
+    # so a machine shared by other jobs still measures the work
+    assert cpu_rate >= 20, f"{cpu_rate:.1f} frame pairs per CPU-second (wall {wall_rate:.1f}/s)"
+
+
+def test_grip_from_contact_with_a_can(scene, tmp_path):
+    """The right hand's middle fingertip comes to touch the can (marker surface on the can's
+    surface) for frames 6-15 and backs off; the left hand stays clear of everything. Closed exactly
+    while touching, from local stereo alone and with the observed can cloud as well."""
+    xs = [-0.22, -0.19, -0.16, -0.13, -0.11, -0.095] + [-0.081] * 10 + [-0.095, -0.11, -0.13, -0.16, -0.19, -0.22]
+    Rr = _rot((1, 0, 0), (0, 0, 1))
+    Ll = (np.array([-0.02, 0.2, 0.2]), _rot((0.7, -0.2, -0.5), (-0.6, 0.0, 0.3)))
+    frames = [scene.render({"R": (np.array([x, -0.15, 0.06 - YF]), Rr), "L": Ll}) for x in xs]
+    raw = scene.write_raw_video(tmp_path / "raw_touch", frames)
+    want = np.array([0] * 6 + [1] * 10 + [0] * 6)
+    stereo_only = track_hands(raw, "glove", None)
+    got = stereo_only["R"].grip
+    assert np.sum(got != want) <= 1 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
+    assert not stereo_only["L"].grip.any()
+    rng = np.random.default_rng(3)
+    th, z = rng.uniform(0, 2 * np.pi, 3000), rng.uniform(0, 0.10, 3000)
+    can = np.column_stack([0.03 * np.cos(th), -0.15 + 0.03 * np.sin(th), z])
+    with_objects = track_hands(raw, "glove", {"can": can})
+    got = with_objects["R"].grip
+    assert np.sum(got != want) <= 1 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
+    assert not with_objects["L"].grip.any()
+    d = with_objects["R"].contact_distance
+    assert np.nanmin(d[8:14]) < 0.02 and np.nanmin(d[:3]) > 0.08
+
+
+def test_frame_size_mismatch_names_frame_and_stream(scene, tmp_path):
+    poses = _motion(4)
+    frames = [scene.render(p) for p in poses]
+    raw = scene.write_raw_video(tmp_path / "raw_small", frames)
+
+    class Shrunk:
+        folder, calibration, fps, n_frames = raw.folder, raw.calibration, raw.fps, raw.n_frames
+
+        def iter_frames(self, which):
+            for i, img in enumerate(raw.iter_frames(which)):
+                yield img[:, :320] if (which == "right" and i == 2) else img
+
+    with pytest.raises(PerceptionError, match=r"frame 2\] right image is uint8 \(480, 320, 3\)"):
+        track_hands(Shrunk())
+
+    class Short(Shrunk):
+        def iter_frames(self, which):
+            for i, img in enumerate(raw.iter_frames(which)):
+                if which == "left" and i == 3:
+                    return
+                yield img
+
+    with pytest.raises(PerceptionError, match=r"frame 3\] left.mp4 ended at frame 3 while the other stream goes on"):
+        track_hands(Short())
