@@ -159,3 +159,39 @@ def test_planner_finds_a_path_around_an_object(scene, checker, solvers):
     # the same query, the same path
     again = planner.plan(query, np.random.default_rng(0))
     assert len(again) == len(path) and all(np.allclose(x, y) for x, y in zip(again, path))
+
+
+def test_a_carried_object_may_touch_the_keypose_object_only_at_the_ends(scene, checker, solvers):
+    """Held object vs the object its keypose refers to: a collision along the way (dragging it
+    over that object), intended only within held_ref_free_m of the move's start or end."""
+    import mujoco
+    from yoto_pipeline.motion.linear import plan_linear
+    limits = JointLimits.from_workcell(scene.task.workcell)
+    data = scene.make_data()
+    block, can = np.array(scene.poses["block"].xy), np.array(scene.poses["can"].xy)
+    yaw = -np.pi / 2  # jaw along y: the block leads when carried along x
+    q_grasp = _q(solvers, "L", down_pose([block[0], block[1], 0.03], yaw))
+    data.qpos[scene.arm_qpos_adr["L"]] = q_grasp
+    mujoco.mj_kinematics(scene.model, data)
+    held = checker.held_from_state(data, {"L": "block", "R": None})
+    base = np.array(data.qpos)
+    q0 = _q(solvers, "L", down_pose([can[0] - 0.12, can[1], 0.06], yaw), q_grasp)
+    hold = {"R": scene.home_q["R"]}
+
+    def line(x_end):
+        lin = plan_linear({"L": (solvers["L"], solvers["L"].fk(q0), down_pose([x_end, can[1], 0.06], yaw), q0)}, limits)
+        assert lin is not None
+        return lin
+
+    def held_cols(traj, **kw):
+        return [c for c in checker.check_trajectory(traj, hold, base, held=held, **kw) if c.kind == "held_scene"]
+
+    through = line(can[0] + 0.12)   # the block (5 cm, bottom 3 cm up) sweeps through the can
+    cols = held_cols(through, held_ref={"L": {"can"}}, held_ref_free_m=(0.03, 0.03))
+    assert cols and all(c.arm == "L" and c.body1 == "block" and c.geom2.startswith("can") for c in cols), cols
+    assert 0.0 < cols[0].time_s < max(t.duration for t in through.values())
+    assert held_cols(through) == []   # not asked for: not checked
+    # set against the can's side at the end (2 mm in): intended near the end only
+    against = line(can[0] - 0.053)
+    assert held_cols(against, held_ref={"L": {"can"}}, held_ref_free_m=(0.03, 0.03)) == []
+    assert held_cols(against, held_ref={"L": {"can"}}, held_ref_free_m=(-1.0, -1.0))

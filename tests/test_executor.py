@@ -303,3 +303,115 @@ def test_keyposes_follow_moved_objects(scene):
             assert b.targets[arm].grip == a.targets[arm].grip
     with pytest.raises(MotionError, match="no pose given for object"):
         keyframes_from_object_poses(scene.task.spec, {"block": moved["block"]}, local)
+
+
+def _wrist_limit_lift(scene):
+    """R grasps the can from above with its last joint at 165 deg (the jaw turned to suit), then
+    lifts it 13 cm turning it 30 deg about the vertical -- toward that joint's +175 deg limit. From
+    the nearest IK branch the straight lift cannot be followed; the lift's IK goal lies in another
+    branch (the wrist flipped, a joint move of about a turn)."""
+    ik = BimanualExecutor(scene).solvers["R"]
+    can = np.array([*scene.poses["can"].xy, 0.0])
+    q = ik.solve(down_pose(can + [0, 0, 0.18], 0.0), q_seed=scene.home_q["R"]).q
+    q[5] = np.radians(165.0)
+    T_pre = ik.fk(q)
+    dq = q.copy()
+    dq[5] += 0.1
+    sign = np.sign((T_pre[:3, :3].T @ ik.fk(dq)[:3, :3])[1, 0])  # which way the last joint turns the TCP about z
+    c, s = np.cos(sign * np.radians(30.0)), np.sin(sign * np.radians(30.0))
+    T_grasp = T_pre.copy()
+    T_grasp[2, 3] -= 0.11
+    T_lift = T_grasp.copy()
+    T_lift[:3, :3] = T_grasp[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    T_lift[2, 3] += 0.13
+    return [BimanualKeyframe(0, {"R": ArmTarget(T_pre, "open", "can", "can")}),
+            BimanualKeyframe(1, {"R": ArmTarget(T_grasp, "closed", "can", "can")}),
+            BimanualKeyframe(2, {"R": ArmTarget(T_lift, "closed", "can", "can")})]
+
+
+def test_a_held_move_needing_an_ik_branch_switch_is_reported_not_flung(scene):
+    kfs = _wrist_limit_lift(scene)
+    ex = BimanualExecutor(scene, jaw_symmetric=False)
+    data = scene.make_data()
+    first = ex.run(kfs[:2], data)   # no held move ahead in this sequence: the nearest branch (165 deg)
+    assert first.completed, first.summary()
+    assert np.degrees(first.keyframes[1].q_target["R"][5]) == pytest.approx(165.0, abs=3.0)
+    can0 = data.body("can").xpos.copy()
+    result = ex.run(kfs[2:], data, holding=first.final_holding, flips=first.final_flips)
+    assert [(f.keyframe, f.arm, f.reason) for f in result.failures] == [(2, "R", "held_branch_switch")]
+    assert "can" in result.failures[0].detail and not result.completed
+    assert result.sim_steps == 0, "the joint move into the other branch was executed"
+    assert np.linalg.norm(data.body("can").xpos - can0) < 1e-6
+
+
+def test_lookahead_picks_the_ik_branch_from_which_the_held_moves_go_straight(scene):
+    kfs = _wrist_limit_lift(scene)
+    ex = BimanualExecutor(scene, jaw_symmetric=False)
+    data = scene.make_data()
+    q0 = np.array(data.ctrl[scene.arm_actuators["R"]])
+    chain = ex._held_chain(kfs, 0, "R")
+    assert ex._score_chain("R", chain, False, q0)[1], "from the nearest branch the lift should not go straight"
+    result = ex.run(kfs, data)
+    assert result.completed, result.summary()
+    r0, r2 = result.keyframes[0], result.keyframes[2]
+    assert abs(np.degrees(r0.q_target["R"][5]) - 165.0) > 30.0   # another branch, taken while still open
+    assert r2.method == "linear"
+    assert data.body("can").xpos[2] > 0.1
+    assert np.linalg.norm(data.body("can").xpos[:2] - np.array(scene.poses["can"].xy)) < 0.01
+
+
+def test_a_detour_to_a_grasp_still_ends_with_the_head_on_approach(scene):
+    """R starts low beside the can (its fingers at the can's height, 10 cm to +y): the direct joint
+    move to the grasp sweeps through the can, so a collision-free detour is planned -- and it ends
+    at the pre-approach pose, the last 4 cm a straight descent along the approach axis rather than
+    a sideways joint leg."""
+    import mujoco
+    from yoto_pipeline.motion.executor import _Contacts
+    ex = BimanualExecutor(scene)
+    ik = ex.solvers["R"]
+    can = np.array([*scene.poses["can"].xy, 0.0])
+    q_start = ik.solve(down_pose(can + [0.0, 0.1, 0.03], 0.0), q_seed=scene.home_q["R"]).q
+    T = down_pose(can + [0.0, 0.0, 0.07], 0.0)
+    q_goal = ik.solve(T, q_seed=q_start).q
+    kf = BimanualKeyframe(0, {"R": ArmTarget(T, "closed", "can", "can")})
+    data = scene.make_data()
+    data.qpos[scene.arm_qpos_adr["R"]] = q_start
+    mujoco.mj_forward(scene.model, data)
+    grip, holding = {"L": "open", "R": "open"}, {"L": None, "R": None}
+    ctx = _Contacts({}, {"R": {"can"}}, {}, {})
+    seg, actx, q_pre = ex._approach(kf, {"R": q_goal}, {"R": T}, data, grip, ctx)
+    assert seg is not None
+    plain = ex.plan_keyframe(0, {"R": q_start}, {"R": q_goal}, {"R": T}, data, grip, holding, ctx)
+    assert plain.method == "planned" and plain.avoided   # the direct move collides
+    plan = ex.plan_keyframe(0, {"R": q_start}, {"R": q_goal}, {"R": T}, data, grip, holding, ctx,
+                            final_approach=(seg, actx, q_pre))
+    assert plan.method == "planned+approach" and not plan.collisions and plan.avoided
+    assert plan.segments[-1] is seg and np.allclose(plan.q_goal["R"], seg["R"].q_goal)
+    p0 = ik.fk(q_pre["R"])[:3, 3]
+    assert np.allclose(plan.segments[-2]["R"].q_goal, q_pre["R"])   # the detour ends at the pre-approach pose
+    axis = T[:3, 2]
+    assert np.dot(T[:3, 3] - p0, axis) == pytest.approx(ex.approach_m, abs=1e-3)
+    for t in np.linspace(0.0, seg["R"].duration, 11):
+        d = ik.fk(seg["R"].at(float(t))[0])[:3, 3] - p0
+        assert np.linalg.norm(d - np.dot(d, axis) * axis) < 2e-3   # head-on: along the approach axis
+
+
+def test_a_carried_object_dragged_over_the_keypose_object_is_a_collision(scene):
+    """L carries the block straight through the can to a pose given relative to the can: the
+    block-vs-can contacts along the way are collisions (intended only in the last few cm), so the
+    straight move is avoided and a detour that keeps the block off the can is executed."""
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    can = np.array([*scene.poses["can"].xy, 0.0])
+    yaw = -np.pi / 2
+    kfs = [BimanualKeyframe(0, {"L": ArmTarget(down_pose(block + [0, 0, 0.12], yaw), "open", "block", "block")}),
+           BimanualKeyframe(1, {"L": ArmTarget(down_pose(block + [0, 0, 0.03], yaw), "closed", "block", "block")}),
+           BimanualKeyframe(2, {"L": ArmTarget(down_pose(can + [-0.12, 0, 0.07], yaw), "closed", "block", "block")}),
+           BimanualKeyframe(3, {"L": ArmTarget(down_pose(can + [0.12, 0, 0.07], yaw), "closed", "can", "can")})]
+    data = scene.make_data()
+    result = BimanualExecutor(scene).run(kfs, data)
+    assert result.completed, result.summary()
+    r = result.keyframes[3]
+    assert any(c.kind == "held_scene" and c.body1 == "block" and c.body2 == "can" for c in r.avoided_collisions)
+    assert r.method == "planned" and not r.planned_collisions
+    assert not any(c.geom1.startswith("block") or c.geom2.startswith("block") for c in r.live_contacts)
+    assert np.linalg.norm(data.body("can").xpos[:2] - can[:2]) < 2e-3, "the can was pushed"

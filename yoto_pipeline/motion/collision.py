@@ -185,13 +185,32 @@ class CollisionChecker:
                 mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
 
+    def _held_geoms(self, held: dict[str, HeldObject], held_ref: dict[str, set[str]] | None) -> dict[int, str]:
+        """geom -> arm for the geoms of rigid held bodies whose contacts with the arm's held_ref
+        objects are checked."""
+        out: dict[int, str] = {}
+        m = self.model
+        for arm, refs in (held_ref or {}).items():
+            h = held.get(arm)
+            if h is None or not h.rigid or not refs:
+                continue
+            body = h.body if h.body >= 0 else int(m.body(h.object).id)
+            for g in range(m.ngeom):
+                if int(m.body_rootid[m.geom_bodyid[g]]) == body:
+                    out[g] = arm
+        return out
+
     def _classify(self, allowed: dict[str, set[str]], held: dict[str, HeldObject],
                   time_s: float | None, data: mujoco.MjData | None = None,
-                  gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
+                  gripper_allowed: dict[str, set[str]] | None = None,
+                  held_ref: dict[str, set[str]] | None = None) -> list[Collision]:
+        """Unintended contacts of the current contact list. held_ref: per arm, objects that the
+        rigid object it holds must not touch (reported as kind "held_scene", geom1 the held one's)."""
         d = self.data if data is None else data
         gripper_allowed = gripper_allowed or {}
         found: dict[tuple[int, int], Collision] = {}
         limit = self.clearance_m if self.clearance_m > 0 else -self.tolerance_m
+        held_geoms = self._held_geoms(held, held_ref) if held_ref else {}
         for i in range(d.ncon):
             c = d.contact[i]
             if c.dist >= limit:
@@ -199,6 +218,20 @@ class CollisionChecker:
             g1, g2 = int(c.geom1), int(c.geom2)
             a1, a2 = self.arm_of[g1], self.arm_of[g2]
             if not a1 and not a2:
+                if held_geoms:
+                    if g1 not in held_geoms:
+                        g1, g2 = g2, g1
+                    arm = held_geoms.get(g1)
+                    if (arm is not None and g2 not in held_geoms and not self.ignored[g2]
+                            and self.object_of[g2] in held_ref.get(arm, ())
+                            and self.object_of[g2] != held[arm].object):
+                        key = (min(g1, g2), max(g1, g2))
+                        prev = found.get(key)
+                        if prev is None or c.dist < prev.distance_m:
+                            m = self.model
+                            found[key] = Collision("held_scene", arm, self.geom_names[g1], self.geom_names[g2],
+                                                   self.body_names[m.geom_bodyid[g1]],
+                                                   self.body_names[m.geom_bodyid[g2]], float(c.dist), time_s)
                 continue
             if not a1:  # put the arm geom first
                 g1, g2, a1, a2 = g2, g1, a2, a1
@@ -237,20 +270,24 @@ class CollisionChecker:
 
     def check(self, q: dict[str, np.ndarray], base_qpos: np.ndarray | None = None,
               allowed: dict[str, set[str]] | None = None, held: dict[str, HeldObject] | None = None,
-              time_s: float | None = None, gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
+              time_s: float | None = None, gripper_allowed: dict[str, set[str]] | None = None,
+              held_ref: dict[str, set[str]] | None = None) -> list[Collision]:
         """Collisions of the arms at configurations q (arm -> 6 joint angles; an arm left out stays
         where base_qpos has it). base_qpos: full scene qpos for the objects (default: the initial
         state). allowed: per arm, objects its fingers may touch; gripper_allowed: objects any part
-        of its gripper may touch. held: per arm, object it carries."""
+        of its gripper may touch. held: per arm, object it carries; held_ref: per arm, objects the
+        (rigid) object it carries must not touch (kind "held_scene")."""
         held = held or {}
         self._set_state(q, base_qpos, held)
-        return self._classify(allowed or {}, held, time_s, gripper_allowed=gripper_allowed)
+        return self._classify(allowed or {}, held, time_s, gripper_allowed=gripper_allowed, held_ref=held_ref)
 
     def check_trajectory(self, trajectories: dict, q_hold: dict[str, np.ndarray],
                          base_qpos: np.ndarray | None = None, allowed: dict[str, set[str]] | None = None,
                          held: dict[str, HeldObject] | None = None, max_joint_step_rad: float = 0.01,
                          arriving: dict[str, set[str]] | None = None,
-                         gripper_allowed: dict[str, set[str]] | None = None) -> list[Collision]:
+                         gripper_allowed: dict[str, set[str]] | None = None,
+                         held_ref: dict[str, set[str]] | None = None,
+                         held_ref_free_m: tuple[float, float] = (0.0, 0.0)) -> list[Collision]:
         """Collisions along simultaneous trajectories (arms in q_hold keep their configuration),
         sampled so that no joint moves more than max_joint_step_rad between checks. Each geom pair
         is reported once, at the first time it collides.
@@ -258,10 +295,16 @@ class CollisionChecker:
         allowed: per arm, objects its fingers may touch all along. arriving: per arm, objects its
         fingers may touch only from the moment they make contact to the end of the move (the
         object the keypose goes to: the contact must persist to the end -- touching it on the way
-        and separating again is a collision)."""
+        and separating again is a collision).
+
+        held_ref: per arm, objects the rigid object it holds must not touch (the object its keypose
+        refers to: carrying something over it must not drag it along), except while the arm's TCP
+        is within held_ref_free_m = (leaving, arriving) metres of its start / final position (the
+        held object leaving a rest on it, or set down on it at the end of the move)."""
         held = held or {}
         allowed = allowed or {}
         arriving = arriving or {}
+        held_ref = {a: set(v) for a, v in (held_ref or {}).items() if v and a in held and held[a].rigid}
         if not trajectories:
             return self.check(q_hold, base_qpos, allowed, held, 0.0, gripper_allowed)
         duration = max(t.duration for t in trajectories.values())
@@ -269,6 +312,16 @@ class CollisionChecker:
         for t in trajectories.values():
             n = max(n, t.path_sample_count(max_joint_step_rad))
         times = np.linspace(0.0, duration, n + 1)
+        ends: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        if held_ref:
+            tcp_at = []
+            for ts in (0.0, duration):
+                q = dict(q_hold)
+                for arm, traj in trajectories.items():
+                    q[arm] = traj.at(float(ts))[0]
+                self._set_state(q, base_qpos, None)
+                tcp_at.append({a: self.data.site_xpos[self.tcp_site[a]].copy() for a in held_ref})
+            ends = {a: (tcp_at[0][a], tcp_at[1][a]) for a in held_ref}
         permissive = {a: set(allowed.get(a, ())) | set(arriving.get(a, ())) for a in set(allowed) | set(arriving)}
         first: dict[tuple[str, str], Collision] = {}
         arrival_hits: dict[tuple[str, str], list[tuple[int, Collision]]] = {}
@@ -278,6 +331,18 @@ class CollisionChecker:
                 q[arm] = traj.at(float(ts))[0]
             self._set_state(q, base_qpos, held)
             strict = {(c.geom1, c.geom2): c for c in self._classify(allowed, held, float(ts), None, gripper_allowed)}
+            if held_ref:
+                active = {}
+                for a, refs in held_ref.items():
+                    p = self.data.site_xpos[self.tcp_site[a]]
+                    p0, p1 = ends[a]
+                    if (np.linalg.norm(p - p0) > held_ref_free_m[0]
+                            and np.linalg.norm(p - p1) > held_ref_free_m[1]):
+                        active[a] = refs
+                if active:
+                    for c in self._classify(allowed, held, float(ts), None, gripper_allowed, active):
+                        if c.kind == "held_scene":
+                            first.setdefault((c.geom1, c.geom2), c)
             loose = ({(c.geom1, c.geom2) for c in self._classify(permissive, held, float(ts), None, gripper_allowed)}
                      if arriving else set(strict))
             for key, col in strict.items():

@@ -44,13 +44,16 @@ FrameCallback = Callable[[int, mujoco.MjData], None]
 
 FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # half turn about the approach axis
 RULE_EVERY = 10  # physics steps between runtime-rule applications
+HELD_REF_FREE_M = 0.03   # a held object may touch its keypose's object only this close to the move's start / end
+HELD_LINE_TOL_M = 0.01   # a held joint move may leave the straight TCP line by at most this
+HELD_LINE_TOL_RAD = np.radians(10.0)
 
 
 @dataclass(frozen=True)
 class Failure:
     keyframe: int
     arm: str
-    reason: str   # "ik_unreachable", "ik_not_converged", "collision", "trajectory"
+    reason: str   # "ik_unreachable", "ik_not_converged", "collision", "trajectory", "held_branch_switch"
     detail: str
 
     def __str__(self) -> str:
@@ -116,6 +119,7 @@ class _Contacts:
     arriving: dict[str, set[str]]          # fingers on these, from first contact to the end
     gripper_allowed: dict[str, set[str]]   # any gripper part on these (leaving a contact)
     held: dict                             # arm -> HeldObject, riding along with the gripper
+    held_ref: dict[str, set[str]] = field(default_factory=dict)  # objects the held object may touch only near the ends
 
     def union(self) -> dict[str, set[str]]:
         return {a: self.allowed.get(a, set()) | self.arriving.get(a, set()) | self.gripper_allowed.get(a, set())
@@ -193,11 +197,8 @@ class BimanualExecutor:
                 best = (rf, flipped, True)
         return best
 
-    def choose_flip(self, keyframes: list[BimanualKeyframe], pos: int, arm: str, q_seed: np.ndarray) -> bool | None:
-        """The jaw half-turn for an open arm's move at keyframes[pos], looking ahead: the turn is
-        kept through the arm's coming grasp and hold (turning it while holding would turn the
-        object), so prefer the turn with which every target up to the release is reachable, every
-        held move can go in a straight line, and the joints travel least. None: no preference."""
+    def _held_chain(self, keyframes: list[BimanualKeyframe], pos: int, arm: str):
+        """The arm's targets from keyframes[pos] to its next release, or None without a grasp ahead."""
         chain = []
         closed = False
         for kf in keyframes[pos:]:
@@ -209,32 +210,83 @@ class BimanualExecutor:
                 closed = True
             elif closed:
                 break  # the release
-        if not closed:
-            return None  # no grasp ahead: the nearest solution of either turn
-        scores = {}
-        for flip in (False, True):
-            q, travel, linear_ok, ok = np.asarray(q_seed, float), 0.0, True, True
-            grip = "open"
-            for k, t in chain:
-                T = t.pose @ FLIP_Z if flip else t.pose
+        return chain if closed else None
+
+    def _score_chain(self, arm: str, chain, flip: bool, q_seed: np.ndarray,
+                     q_first: np.ndarray | None = None, is_free=None) -> tuple[bool, bool, float]:
+        """(some target unreachable, some held move not straight, joint travel) of the chain with
+        one jaw turn; q_first: the configuration taken for the chain's first target (else IK
+        nearest to q_seed). is_free(q, object): whether the arm at q collides with nothing but
+        that object; a colliding configuration counts as unreachable."""
+        q, travel, linear_ok, ok = np.asarray(q_seed, float), 0.0, True, True
+        grip = "open"
+        for i, (k, t) in enumerate(chain):
+            T = t.pose @ FLIP_Z if flip else t.pose
+            if i == 0 and q_first is not None:
+                q_next = np.asarray(q_first, float)
+            else:
                 res = self.solvers[arm].solve(T, q_seed=q, n_seeds=3,
                                               rng=np.random.default_rng([self.seed, k, ARMS.index(arm), int(flip), 9]))
                 if not res.success:
                     ok = False
                     break
-                if grip == "closed" and self.linear_when_holding:
-                    lin = plan_linear({arm: (self.solvers[arm], self.solvers[arm].fk(q), T, q)}, self.limits)
-                    if lin is None:
-                        linear_ok = False
-                    else:
-                        res_q = lin[arm].q_goal
-                        travel += float(np.abs(res_q - q).sum())
-                        q, grip = res_q, t.grip
-                        continue
-                travel += float(np.abs(res.q - q).sum())
-                q, grip = res.q, t.grip
-            scores[flip] = (not ok, not linear_ok, travel)
-        return min(scores, key=scores.get)
+                q_next = res.q
+            if is_free is not None and grip == "open" and not is_free(q_next, t.object):
+                ok = False
+                break
+            if grip == "closed" and self.linear_when_holding:
+                lin = plan_linear({arm: (self.solvers[arm], self.solvers[arm].fk(q), T, q)}, self.limits)
+                if lin is None:
+                    linear_ok = False
+                else:
+                    res_q = lin[arm].q_goal
+                    travel += float(np.abs(res_q - q).sum())
+                    q, grip = res_q, t.grip
+                    continue
+            travel += float(np.abs(q_next - q).sum())
+            q, grip = q_next, t.grip
+        return not ok, not linear_ok, travel
+
+    def choose_flip(self, keyframes: list[BimanualKeyframe], pos: int, arm: str, q_seed: np.ndarray) -> bool | None:
+        """The jaw half-turn for an open arm's move at keyframes[pos], looking ahead: the turn is
+        kept through the arm's coming grasp and hold (turning it while holding would turn the
+        object), so prefer the turn with which every target up to the release is reachable, every
+        held move can go in a straight line, and the joints travel least. None: no preference."""
+        return self.choose_branch(keyframes, pos, arm, q_seed, branches=False)[0]
+
+    def choose_branch(self, keyframes: list[BimanualKeyframe], pos: int, arm: str, q_seed: np.ndarray,
+                      branches: bool = True, is_free=None) -> tuple[bool | None, np.ndarray | None]:
+        """choose_flip, and the IK branch for keyframes[pos]: (jaw turn or None, configuration or
+        None). When from the nearest solution some held move of the coming grasp cannot go in a
+        straight line (a joint would have to pass its limit), the other IK branches of this
+        (still open) keyframe's target are tried and the one from which every held move is
+        straight, travelling least, is returned -- switching branch while holding would swing
+        the object round. None for the configuration: the nearest solution is fine (or nothing
+        better exists). is_free(q, object): see _score_chain (the other branches must be
+        collision-free where the arm arrives open)."""
+        chain = self._held_chain(keyframes, pos, arm)
+        if chain is None:
+            return None, None  # no grasp ahead: the nearest solution of either turn
+        flips = (False, True) if self.jaw_symmetric else (False,)
+        scores = {f: self._score_chain(arm, chain, f, q_seed) for f in flips}
+        best = min(scores, key=scores.get)
+        if not branches or not scores[best][1] or scores[best][0]:
+            return (best if self.jaw_symmetric else False), None
+        found: tuple[tuple, bool, np.ndarray] | None = None
+        k0, t0 = chain[0]
+        for f in flips:
+            T = t0.pose @ FLIP_Z if f else t0.pose
+            res = self.solvers[arm].solve(T, q_seed=q_seed, n_seeds=16,
+                                          rng=np.random.default_rng([self.seed, k0, ARMS.index(arm), int(f), 11]))
+            if not res.success:
+                continue
+            for q0 in res.alternatives:
+                sc = self._score_chain(arm, chain, f, q_seed, q0, is_free)
+                if not sc[0] and not sc[1] and (found is None or sc < found[0]):
+                    found = (sc, f, q0)
+        if found is None:
+            return (best if self.jaw_symmetric else False), None
+        return (found[1] if self.jaw_symmetric else False), found[2].copy()
 
     def _collision_free_goal(self, kf, q_cmd, keeps, data, ctx: "_Contacts", holding, q_goal, targets, flipped,
                              grip_state) -> None:
@@ -282,8 +334,10 @@ class BimanualExecutor:
         for i, seg in enumerate(segments):
             # the arriving contact may only be made on the last segment
             arriving = ctx.arriving if i == len(segments) - 1 else {}
+            free_m = (HELD_REF_FREE_M if i == 0 else -1.0, HELD_REF_FREE_M if i == len(segments) - 1 else -1.0)
             for c in self.checker.check_trajectory(seg, q_hold, base_qpos, ctx.allowed, ctx.held,
-                                                   self.collision_step_rad, arriving, ctx.gripper_allowed):
+                                                   self.collision_step_rad, arriving, ctx.gripper_allowed,
+                                                   ctx.held_ref, free_m):
                 out.append(Collision(c.kind, c.arm, c.geom1, c.geom2, c.body1, c.body2, c.distance_m,
                                      (c.time_s or 0.0) + t0))
             t0 += max(t.duration for t in seg.values())
@@ -291,14 +345,23 @@ class BimanualExecutor:
 
     def plan_keyframe(self, k: int, q_cmd: dict[str, np.ndarray], q_goal: dict[str, np.ndarray],
                       targets: dict[str, np.ndarray], data: mujoco.MjData, grip_state: dict[str, str],
-                      holding: dict[str, str | None], ctx: "_Contacts") -> _Plan:
-        """Trajectories from q_cmd (the moving arms' start) to their IK goals, collision-checked."""
+                      holding: dict[str, str | None], ctx: "_Contacts", final_approach=None) -> _Plan:
+        """Trajectories from q_cmd (the moving arms' start) to their IK goals, collision-checked.
+
+        An arm holding an object moves its TCP in a straight line; a joint move (into whatever IK
+        branch the goal is in) is only taken for it when its TCP path stays within HELD_LINE_TOL_*
+        of that line -- a branch switch swings the held object round (MotionError with reason
+        "held_branch_switch" otherwise). final_approach = (approach segment, its contacts context,
+        the goals it starts from): a collision-free detour then ends at those goals and the
+        head-on approach follows it."""
         moving = [a for a in ARMS if a in q_goal]
         own = {a: plan_joint_trajectory(q_cmd[a], q_goal[a], self.limits) for a in moving}
         joint = synchronize(own)
         candidates: list[tuple[str, dict]] = []
         linear_arms = [a for a in moving if self.linear_when_holding and grip_state[a] == "closed"
                        and np.abs(q_goal[a] - q_cmd[a]).max() > 1e-9]
+        joint_ok = True
+        rrt_goal = dict(q_goal)
         if linear_arms:
             T_now = {a: self.solvers[a].fk(q_cmd[a]) for a in linear_arms}  # the commanded pose
             coupled = None
@@ -309,8 +372,24 @@ class BimanualExecutor:
             if lin is not None:
                 own_lin = {**own, **lin}
                 candidates.append(("linear", synchronize(own_lin)))
-                own = own_lin
-        candidates.append(("joint", joint))
+                for a in lin:
+                    rrt_goal[a] = lin[a].q_goal.copy()  # a detour keeps the line's IK branch
+            swings = {a: self._line_deviation(a, own[a], T_now[a], targets[a]) for a in linear_arms}
+            bad = {a: d for a, d in swings.items() if d[0] > HELD_LINE_TOL_M or d[1] > HELD_LINE_TOL_RAD}
+            if bad:
+                joint_ok = False
+                if lin is None:
+                    a, (dp, dr) = next(iter(bad.items()))
+                    raise MotionError(
+                        f"arm {a} holds {holding.get(a)!r}: no straight-line move to the keyframe's pose from the "
+                        f"current IK branch (a joint or the path leaves its limits), and the joint move into the "
+                        f"goal's branch {np.round(np.degrees(q_goal[a]), 1).tolist()} deg swings the TCP "
+                        f"{dp * 1e3:.0f} mm / {np.degrees(dr):.0f} deg off the line", keyframe=k, arm=a,
+                        reason="held_branch_switch")
+            if lin is not None:
+                own = {**own, **lin}
+        if joint_ok:
+            candidates.append(("joint", joint))
         q_hold = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a not in q_goal}
         base_qpos = np.array(data.qpos)
         first_cols: list[Collision] | None = None
@@ -326,21 +405,72 @@ class BimanualExecutor:
         assert first_cols is not None
         if self.plan_around_collisions and moving:
             query = PlanQuery(tuple(moving), np.concatenate([q_cmd[a] for a in moving]),
-                              np.concatenate([q_goal[a] for a in moving]), q_hold, base_qpos, ctx.allowed,
-                              ctx.held, ctx.gripper_allowed, ctx.arriving)
+                              np.concatenate([rrt_goal[a] for a in moving]), q_hold, base_qpos, ctx.allowed,
+                              ctx.held, ctx.gripper_allowed, ctx.arriving, ctx.held_ref)
             path = self.planner.plan(query, np.random.default_rng([self.seed, k, 7]))
             if path is not None:
-                segments = []
-                for a_q, b_q in zip(path[:-1], path[1:]):
-                    seg = {arm: plan_joint_trajectory(a_q[6 * i:6 * i + 6], b_q[6 * i:6 * i + 6], self.limits)
-                           for i, arm in enumerate(moving)}
-                    segments.append(synchronize(seg))
+                def joint_segments(waypoints):
+                    out = []
+                    for a_q, b_q in zip(waypoints[:-1], waypoints[1:]):
+                        seg = {arm: plan_joint_trajectory(a_q[6 * i:6 * i + 6], b_q[6 * i:6 * i + 6], self.limits)
+                               for i, arm in enumerate(moving)}
+                        out.append(synchronize(seg))
+                    return out
+                own_d = {a: o.duration for a, o in own.items()}
+                if final_approach is not None:
+                    # the detour's last leg goes to the pre-approach goals; the head-on approach ends the move
+                    seg_a, actx, q_pre = final_approach
+                    pre = np.concatenate([q_pre[a] if a in seg_a else rrt_goal[a] for a in moving])
+                    waypoints = [w for w in path[:-1]] + [pre]
+                    segments = joint_segments(waypoints)
+                    cols = self._check(segments, q_hold, base_qpos,
+                                       _Contacts(ctx.allowed, {a: v for a, v in ctx.arriving.items() if a not in seg_a},
+                                                 ctx.gripper_allowed, ctx.held, ctx.held_ref))
+                    if not cols:
+                        a_hold = {**q_hold, **{a: rrt_goal[a] for a in moving if a not in seg_a}}
+                        a_cols = self._check([seg_a], a_hold, base_qpos, actx)
+                        if not a_cols:
+                            goal = {**{a: rrt_goal[a] for a in moving}, **{a: t.q_goal.copy() for a, t in seg_a.items()}}
+                            return _Plan(segments + [seg_a], goal, "planned+approach", own_d, [], first_cols)
+                segments = joint_segments(path)
                 cols = self._check(segments, q_hold, base_qpos, ctx)
-                return _Plan(segments, dict(q_goal), "planned", {a: o.duration for a, o in own.items()},
+                return _Plan(segments, {a: rrt_goal[a].copy() for a in moving}, "planned", own_d,
                              cols, first_cols)
         # nothing collision-free: report the preferred (first) candidate's collisions
         return _Plan([candidates[0][1]], {a: t.q_goal.copy() for a, t in candidates[0][1].items()},
                      candidates[0][0], {a: o.duration for a, o in own.items()}, first_cols, [])
+
+    def _free_test(self, data: mujoco.MjData, arm: str, held: dict):
+        """is_free(q, object) for choose_branch: the arm at q, the other arm and the objects where
+        they are now, fingers allowed on that object."""
+        base = np.array(data.qpos)
+        others = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a != arm}
+        carried = {a: h for a, h in held.items() if a != arm}
+
+        def is_free(q: np.ndarray, obj: str | None) -> bool:
+            if not self.check_collisions:
+                return True
+            return not self.checker.check({**others, arm: q}, base, {arm: {obj}} if obj else {}, carried)
+        return is_free
+
+    def _line_deviation(self, arm: str, traj, T0: np.ndarray, T1: np.ndarray, n: int = 24) -> tuple[float, float]:
+        """Largest distance (m) of the TCP along traj from the straight segment T0 -> T1, and
+        largest angle (rad) of its rotation from the nearest rotation of the slerp between them."""
+        from .linear import PoseInterpolator
+        line = PoseInterpolator(T0, T1)
+        p0, p1 = T0[:3, 3], T1[:3, 3]
+        d = p1 - p0
+        L2 = float(d @ d)
+        rots = [line(float(s))[:3, :3] for s in np.linspace(0.0, 1.0, 25)]
+        dp = dr = 0.0
+        for t in np.linspace(0.0, traj.duration, n + 1):
+            T = self.solvers[arm].fk(traj.at(float(t))[0])
+            p = T[:3, 3]
+            u = float(np.clip((p - p0) @ d / L2, 0.0, 1.0)) if L2 > 1e-12 else 0.0
+            dp = max(dp, float(np.linalg.norm(p - (p0 + u * d))))
+            ang = min(float(np.arccos(np.clip((np.trace(R.T @ T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))) for R in rots)
+            dr = max(dr, ang)
+        return dp, dr
 
     def _retreat(self, kf: BimanualKeyframe, q_cmd, data, grip_state, holding, ctx: "_Contacts"):
         """A straight back-off of retreat_m along -approach for moving arms whose open gripper
@@ -364,7 +494,8 @@ class BimanualExecutor:
         lin = plan_linear(moves, self.limits)
         if lin is None:
             return None, ctx
-        rctx = _Contacts({a: ctx.allowed.get(a, set()) for a in ARMS if a not in moves}, {}, leaving, ctx.held)
+        rctx = _Contacts({a: ctx.allowed.get(a, set()) for a in ARMS if a not in moves}, {}, leaving, ctx.held,
+                         ctx.held_ref)
         return synchronize(lin), rctx
 
     def _approach(self, kf: BimanualKeyframe, q_goal, targets, data, grip_state, ctx: "_Contacts"):
@@ -401,7 +532,7 @@ class BimanualExecutor:
         if lin is None:
             return None, ctx, q_goal
         actx = _Contacts(ctx.allowed, {a: v for a, v in ctx.arriving.items() if a in moves}, ctx.gripper_allowed,
-                         ctx.held)
+                         ctx.held, ctx.held_ref)
         return synchronize(lin), actx, q_pre
 
     # ------------------------------------------------------------------ stepping
@@ -472,17 +603,19 @@ class BimanualExecutor:
             # open gripper that touches an object first backs off along its approach axis.
             held = self.checker.held_from_state(data, holding, held_bodies)
             ctx = _Contacts({a: {last_object[a]} for a in ARMS if a not in kf.targets and last_object[a]},
-                            {a: {t.object} for a, t in kf.targets.items() if t.object}, {}, held)
+                            {a: {t.object} for a, t in kf.targets.items() if t.object}, {}, held,
+                            {a: {t.object} for a, t in kf.targets.items()
+                             if t.object and holding[a] and t.object != holding[a]})
             # --- IK for the moving arms
             ik, q_goal, targets, flipped, keeps = {}, {}, {}, {}, {}
             ik_failures = []
             for arm, target in kf.targets.items():
+                q_branch = None
                 if grip_state[arm] == "closed":
                     keep = flip_state[arm]
-                elif self.jaw_symmetric:
-                    keep = self.choose_flip(keyframes, pos, arm, q_cmd[arm])
                 else:
-                    keep = False
+                    keep, q_branch = self.choose_branch(keyframes, pos, arm, q_cmd[arm],
+                                                        is_free=self._free_test(data, arm, held))
                 keeps[arm] = keep
                 res, T, flip = self.solve_target(k, arm, target.pose, q_cmd[arm], keep)
                 ik[arm] = res
@@ -490,6 +623,8 @@ class BimanualExecutor:
                     ik_failures.append(Failure(k, arm, f"ik_{res.reason}", res.describe()))
                     continue
                 q_goal[arm], targets[arm], flipped[arm] = res.q, T, flip
+                if q_branch is not None:
+                    q_goal[arm] = q_branch  # the branch from which the coming held moves go straight
             grips = {a: t.grip for a, t in kf.targets.items()}
             q_start = {a: q_cmd[a].copy() for a in kf.targets}
             if ik_failures:
@@ -511,7 +646,7 @@ class BimanualExecutor:
                 approach, actx, q_pre = self._approach(kf, q_goal, targets, data, grip_state, ctx)
                 if approach:
                     main_ctx = _Contacts(ctx.allowed, {a: v for a, v in ctx.arriving.items() if a not in approach},
-                                         ctx.gripper_allowed, ctx.held)
+                                         ctx.gripper_allowed, ctx.held, ctx.held_ref)
                     plan = self.plan_keyframe(k, q_from, q_pre, {**targets, **{a: self.solvers[a].fk(q_pre[a])
                                                                               for a in approach}},
                                               data, grip_state, holding, main_ctx)
@@ -525,13 +660,18 @@ class BimanualExecutor:
                     plan = _Plan(plan.segments + [approach], goal, f"{plan.method}+approach", plan.own,
                                  plan.collisions + a_cols, plan.avoided)
                     if plan.collisions:  # the head-on approach does not fit: go straight to the goal
-                        direct = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
+                        # (a detour around an obstacle still ends with the head-on approach where it fits)
+                        direct = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx,
+                                                    final_approach=(approach, actx, q_pre))
                         if not direct.collisions:
                             plan = direct
                 else:
                     plan = self.plan_keyframe(k, q_from, q_goal, targets, data, grip_state, holding, ctx)
             except MotionError as exc:
-                failures.append(Failure(k, kf.arms, "trajectory", str(exc)))
+                if exc.reason == "held_branch_switch":
+                    failures.append(Failure(k, exc.arm or kf.arms, exc.reason, str(exc)))
+                else:
+                    failures.append(Failure(k, kf.arms, "trajectory", str(exc)))
                 reports.append(KeyframeReport(k, kf.arms, q_start, q_goal, ik, flipped, targets, 0.0, grips,
                                               sim_time_s=float(data.time), wall_time_s=time.perf_counter() - kwall))
                 break

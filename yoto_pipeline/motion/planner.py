@@ -28,6 +28,7 @@ class PlanQuery:
     held: dict[str, HeldObject]
     gripper_allowed: dict[str, set[str]] | None = None
     arriving: dict[str, set[str]] | None = None   # allowed only close to the goal
+    held_ref: dict[str, set[str]] | None = None   # objects a held object may touch only close to the start or goal
 
 
 class JointPathPlanner:
@@ -56,8 +57,12 @@ class JointPathPlanner:
         allowed = query.allowed
         if query.arriving and np.abs(x - query.goal).max() <= self.near_goal_rad:
             allowed = {a: set(allowed.get(a, ())) | set(query.arriving.get(a, ())) for a in set(allowed) | set(query.arriving)}
+        held_ref = None
+        if (query.held_ref and np.abs(x - query.goal).max() > self.near_goal_rad
+                and np.abs(x - query.start).max() > self.near_goal_rad):
+            held_ref = query.held_ref
         return not self.checker.check(self._split(query, x), query.base_qpos, allowed, query.held,
-                                      gripper_allowed=query.gripper_allowed)
+                                      gripper_allowed=query.gripper_allowed, held_ref=held_ref)
 
     def edge_free(self, query: PlanQuery, a: np.ndarray, b: np.ndarray) -> bool:
         n = max(1, int(np.ceil(np.abs(b - a).max() / self.check_step)))
