@@ -20,7 +20,9 @@ with nothing in it clenches to a small claw (CLOSED_EMPTY); an open hand spreads
 
 The palm is a plate edge-on to the approach on the fingers' side (right palm faces +jaw, left palm
 -jaw: both face the grasp), the knuckles 10 cm ahead of the wrist, the fingers quadratic Bezier
-curves from the knuckles round to the tips, the forearm (sleeve) straight back along -approach.
+curves from the knuckles round to the tips, the forearm (sleeve) from just behind the wrist toward
+the teacher's elbow (ELBOWS, world: the teacher sits at the camera's side of the table), at
+least somewhat backward along -approach and never along the camera's line of sight to the wrist.
 All geoms are visual only (contype/conaffinity 0). Two invisible boxes per hand, the size of the
 robot's fingers at the same TCP (closed together or open), are the hand's "probe": the interaction
 engine measures contacts with them, so that the teaching (written for the robot's gripper) acts on
@@ -43,15 +45,18 @@ THUMB_PINKY_ANGLE_DEG = 30.0
 WRIST_TO_TIPS_M = 0.175          # along the approach, wrist marker to the index/ring tips' plane
 PALM_LENGTH_M = 0.10             # wrist to knuckles
 PALM_HALF_WIDTH_M = 0.04
-PALM_HALF_THICKNESS_M = 0.012
+PALM_HALF_THICKNESS_M = 0.014
 KNUCKLE_X = {"index": -0.026, "middle": -0.008, "ring": 0.010, "pinky": 0.027}
 THUMB_BASE = (-0.032, 0.014, 0.035)   # x, toward the palm normal, ahead of the wrist
 FINGER_RADII = (0.0095, 0.0088, 0.008)
 THUMB_RADII = (0.0105, 0.0095, 0.009)
 BEZIER_T = (0.0, 0.4, 0.72, 1.0)
-FOREARM = (0.03, 0.20, 0.024)     # from, to (behind the wrist, m), radius
+FOREARM = (0.035, 0.22, 0.022)    # starts this far from the wrist (m), length (m), radius
+ELBOWS = {"L": (-0.50, 0.28, 0.12), "R": (-0.50, -0.28, 0.12)}   # world (m): near the table edge
+FOREARM_MIN_BACK = 0.15           # the forearm's direction has at least this much -approach
 NECK_RADIUS_M = 0.0085
 PROBE_PREFIX = "probe"
+MARKER_RGB_SCALE = 0.6   # lights sum to ~1.6 at most: 0.6 keeps every channel below 255
 
 
 @dataclass(frozen=True)
@@ -114,7 +119,36 @@ def _bezier(p0, p1, p2, ts) -> np.ndarray:
     return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2
 
 
-def hand_points(shape: HandShape, hand: str) -> HandPoints:
+def forearm_direction(T_world_tcp: np.ndarray | None, hand: str, wrist_local: np.ndarray,
+                      camera: np.ndarray | None = None) -> np.ndarray:
+    """Unit direction (TCP frame) from the wrist toward the teacher's elbow, at least somewhat
+    backward (-approach) and, with a camera position, turned away from the camera's line of sight
+    to the wrist so that the sleeve never hides the wrist marker (-z without a pose)."""
+    back = np.array([0.0, 0.0, -1.0])
+    if T_world_tcp is None:
+        return back
+    R, p = T_world_tcp[:3, :3], T_world_tcp[:3, 3]
+    wrist_w = R @ wrist_local + p
+    d = R.T @ (np.asarray(ELBOWS[hand]) - wrist_w)
+    d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else back
+    d[2] = min(d[2], -FOREARM_MIN_BACK)
+    d /= np.linalg.norm(d)
+    if camera is not None:
+        c = R.T @ (np.asarray(camera, float) - wrist_w)
+        c /= np.linalg.norm(c)
+        toward = float(np.dot(d, c))
+        if toward > 0:
+            d = d - toward * c
+            if np.linalg.norm(d) < 1e-6:
+                d = np.cross(c, [1.0, 0.0, 0.0])
+            d /= np.linalg.norm(d)
+    return d
+
+
+def hand_points(shape: HandShape, hand: str, T_world_tcp: np.ndarray | None = None,
+                camera: np.ndarray | None = None) -> HandPoints:
+    """The hand's points in its TCP frame; T_world_tcp (optional) aims the forearm at the elbow,
+    camera (world position, optional) keeps it off the camera's line of sight to the wrist."""
     tips = fingertips_local(shape, hand)
     sign = 1.0 if hand == "R" else -1.0
     z = np.array([0.0, 0.0, 1.0])
@@ -133,8 +167,10 @@ def hand_points(shape: HandShape, hand: str) -> HandPoints:
     markers = {"wrist": wrist}
     markers.update({f"{f}_tip": tips[f] for f in FINGERS})
     palm_center = wrist + np.array([0.0, 0.0, 0.012 + PALM_LENGTH_M / 2 - 0.006])
-    forearm = (wrist - FOREARM[0] * z, wrist - FOREARM[1] * z)
-    neck = (wrist - FOREARM[0] * z - 0.002 * z, wrist + 0.014 * z)
+    arm = forearm_direction(T_world_tcp, hand, wrist, camera)
+    start = wrist + FOREARM[0] * arm
+    forearm = (start, start + FOREARM[1] * arm)
+    neck = (start, wrist + 0.014 * z)
     return HandPoints({m: markers[m] for m in glove.MARKERS}, fingers, palm_center, forearm, neck)
 
 
@@ -181,6 +217,22 @@ def body_name(hand: str) -> str:
     return f"glove_{hand}"
 
 
+def marker_material(hand: str, marker: str) -> str:
+    return f"glove_{hand}/{marker}_mat"
+
+
+def hand_assets(hand: str) -> list[str]:
+    """Matte materials for the markers: the palette colour scaled by MARKER_RGB_SCALE, no
+    specular highlight, so that lit markers keep their hue (no channel clips at 255 under the
+    workcell's lights, no white glints)."""
+    out = []
+    for m in glove.MARKERS:
+        rgb = tuple(MARKER_RGB_SCALE * c for c in glove.PALETTES[hand][m])
+        out.append(f'<material name="{marker_material(hand, m)}" rgba="{_rgba(rgb)}" specular="0" shininess="0" '
+                   f'reflectance="0"/>')
+    return out
+
+
 def hand_mjcf(hand: str, probe_half: tuple[float, float, float]) -> str:
     """A mocap body with the hand's geoms (placed at zero; HandGeometry poses them per frame)."""
     names = geom_names(hand)
@@ -189,7 +241,7 @@ def hand_mjcf(hand: str, probe_half: tuple[float, float, float]) -> str:
     out = [f'<body name="{body_name(hand)}" mocap="true" pos="0 0 -2">',
            f'<geom name="{names["palm"][0]}" type="box" size="{PALM_HALF_WIDTH_M} {PALM_HALF_THICKNESS_M} '
            f'{PALM_LENGTH_M / 2 - 0.006}" rgba="{glove_rgba}" {vis}/>',
-           f'<geom name="{names["forearm"][0]}" type="capsule" size="{FOREARM[2]} 0.05" '
+           f'<geom name="{names["forearm"][0]}" type="capsule" size="{FOREARM[2]} {FOREARM[1] / 2}" '
            f'rgba="{_rgba(glove.SLEEVE_RGB)}" {vis}/>',
            f'<geom name="{names["neck"][0]}" type="capsule" size="{NECK_RADIUS_M} 0.01" rgba="{glove_rgba}" {vis}/>']
     for f in FINGERS:
@@ -199,7 +251,7 @@ def hand_mjcf(hand: str, probe_half: tuple[float, float, float]) -> str:
                        f'rgba="{glove_rgba}" {vis}/>')
     for m in glove.MARKERS:
         out.append(f'<geom name="glove_{hand}/marker_{m}" type="sphere" size="{glove.MARKER_RADIUS_M}" '
-                   f'rgba="{_rgba(glove.PALETTES[hand][m])}" {vis}/>')
+                   f'material="{marker_material(hand, m)}" {vis}/>')
     hx, hy, hz = probe_half
     for name in names["probe"]:
         out.append(f'<geom name="{name}" type="box" size="{hx} {hy} {hz}" rgba="1 0 0 0" contype="0" '
@@ -211,8 +263,10 @@ def hand_mjcf(hand: str, probe_half: tuple[float, float, float]) -> str:
 class HandGeometry:
     """Writes one hand's shape into a compiled model (geom_pos/quat/size of its geoms) each frame."""
 
-    def __init__(self, model, hand: str, probe_half: tuple[float, float, float], tcp_depth: float):
+    def __init__(self, model, hand: str, probe_half: tuple[float, float, float], tcp_depth: float,
+                 camera: np.ndarray | None = None):
         import mujoco
+        self.camera = None if camera is None else np.asarray(camera, float)
         self.model = model
         self.hand = hand
         names = geom_names(hand)
@@ -239,9 +293,10 @@ class HandGeometry:
         self.model.geom_size[g, 1] = half
         self.model.geom_rbound[g] = half + self.model.geom_size[g, 0]
 
-    def set_shape(self, shape: HandShape, opening: float) -> HandPoints:
-        """Pose every geom for a hand shape; opening (m) is the probe's jaw opening (robot fingers)."""
-        pts = hand_points(shape, self.hand)
+    def set_shape(self, shape: HandShape, opening: float, T_world_tcp: np.ndarray | None = None) -> HandPoints:
+        """Pose every geom for a hand shape; opening (m) is the probe's jaw opening (robot fingers);
+        T_world_tcp, the hand's pose, aims the forearm at the teacher's elbow."""
+        pts = hand_points(shape, self.hand, T_world_tcp, self.camera)
         m = self.model
         m.geom_pos[self.ids["palm"][0]] = pts.palm_center
         m.geom_quat[self.ids["palm"][0]] = (1.0, 0.0, 0.0, 0.0)
@@ -255,7 +310,7 @@ class HandGeometry:
                 k += 1
         for mk, g in self.marker_geoms.items():
             m.geom_pos[g] = pts.markers[mk]
-        hx, hy, hz = self.probe_half
+        _, hy, hz = self.probe_half
         zc = self.tcp_depth - hz
         for g, s in zip(self.ids["probe"], (-1.0, 1.0)):
             m.geom_pos[g] = (0.0, s * (opening / 2 + hy), zc)

@@ -8,8 +8,10 @@ demonstration in another container keeps its extension (left.mkv, ...).
 
 Validation decodes every frame of both streams: a file that does not open is "unreadable", one
 whose decodable frames stop before the count its container declares is "truncated" (the message
-gives both counts and the first missing frame), and the two streams must agree in frame count and
-rate. Every problem raises DemoError naming the file and what is wrong.
+gives both counts and the first missing frame; mp4/mov declare exact counts, other containers get
+1% slack since their counts are estimates), and the two streams must agree in frame count and
+rate. read_frame decodes from the start of the stream (exact for any codec); read sequences with
+iter_frames. Every problem raises DemoError naming the file and what is wrong.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from .errors import DemoError  # noqa: E402
 CALIBRATION_FILE = "calibration.json"
 GROUNDTRUTH_FILE = "groundtruth.json"
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".avi", ".mov")
+EXACT_COUNT_SUFFIXES = (".mp4", ".mov")
 STREAMS = ("left", "right")
 FPS_TOLERANCE = 1e-3
 CALIBRATION_FIELDS = ("image_size", "K_left", "K_right", "dist_left", "dist_right", "R_right_left",
@@ -164,7 +167,9 @@ def probe_stream(path: str | Path, label: str = "the") -> StreamInfo:
         raise DemoError(f"{file}: {label} video is unreadable: no frame decodes (frame 0 fails)", file=file, frame=0)
     if not (fps > 0 and math.isfinite(fps)):
         raise DemoError(f"{file}: {label} video declares no valid frame rate ({fps})", file=file)
-    if declared > 0 and n < declared:
+    # mp4/mov index every frame; other containers' counts are estimates from duration x rate
+    slack = 0 if p.suffix.lower() in EXACT_COUNT_SUFFIXES else max(1, int(0.01 * declared))
+    if declared > 0 and n < declared - slack:
         raise DemoError(f"{file}: {label} video is truncated: its container declares {declared} frames but only "
                         f"frames 0-{n - 1} decode ({declared - n} missing from frame {n})", file=file, frame=n)
     return StreamInfo(p, fps, width, height, n, declared)

@@ -321,9 +321,14 @@ class ObjectWorld:
         if len(free_hands) < 2:
             return
         for unit, u in self.units.items():
-            if u.kind != "free" or unit in self.holds:
+            if u.kind != "free" or unit in self.holds or not len(u.geoms):
                 continue
             if all(self.distance(d, h, unit) <= ENGAGE_TOL_M for h in free_hands):
+                # a squeeze has the hands on opposite sides of the unit, not both on one face
+                centre = d.geom_xpos[u.geoms].mean(axis=0)
+                a, b = (self.tcp_pose(d, h)[:3, 3] - centre for h in free_hands)
+                if np.dot(a, b) >= 0:
+                    continue
                 rel = {h: np.linalg.inv(self.tcp_pose(d, h)) @ self.body_pose(d, unit) for h in free_hands}
                 self.holds[unit] = Hold(unit, rel, "squeeze")
                 return
@@ -420,11 +425,11 @@ class ObjectWorld:
                 result.update(self._apply_joint(s, j, float(best), deps))
         return result
 
-    def _resolve_push(self, hand: str, part: int, free_targets, joint_targets, hands) -> dict[int, float] | None:
-        """Joint values that move a penetrated part clear of the hand's probe (None: no push)."""
+    def _resolve_push(self, hand: str, part: int, s: mujoco.MjData) -> dict[int, float] | None:
+        """Joint values that move a penetrated part clear of the hand's probe (None: no push).
+        s is the scratch state of the frame's targets; a push is left applied to it."""
         m = self.m
         u = self.units[part]
-        s = self._scratch_from(free_targets, joint_targets, hands)
         if self.distance(s, hand, part, 0.01) >= -PUSH_EPS_M:
             return None
         indep, deps = self._dependents(u.joints)
@@ -458,13 +463,16 @@ class ObjectWorld:
                     break
                 inside = q
         if best is None:
+            self._apply_joint(s, j, q0, deps)
+            mujoco.mj_kinematics(m, s)
             return None
         out = self._apply_joint(s, j, best, deps)
+        mujoco.mj_kinematics(m, s)
         return out
 
     def advance(self, hands_next: dict[str, np.ndarray]) -> None:
         """Simulate one frame: hands move to hands_next (TCP poses) over 1/fps seconds."""
-        m, d = self.m, self.d
+        d = self.d
         free_targets: dict[int, np.ndarray] = {}
         joint_targets: dict[int, float] = {}
         # composite follows whose weld was switched off become rigid holds
@@ -475,12 +483,10 @@ class ObjectWorld:
                 hold.rel[hand] = np.linalg.inv(self.tcp_pose(d, hand)) @ self.body_pose(d, f.grasped)
         for unit, hold in self.holds.items():
             free_targets[unit] = average_pose([hands_next[h] @ rel for h, rel in hold.rel.items()])
-        pinned: set[int] = set()
         for hand, f in self.follows.items():
             root = self.units[f.part].root
             if root > 0 and root not in free_targets:
-                free_targets[root] = self.body_pose(d, root)
-                pinned.add(root)
+                free_targets[root] = self.body_pose(d, root)   # pinned while its part is driven
             values = self._solve_follow(f, hands_next[hand] @ f.rel_hand, free_targets, joint_targets, hands_next)
             joint_targets.update(values)
             if f.rel_part is not None:
@@ -488,13 +494,13 @@ class ObjectWorld:
                 free_targets[f.grasped] = self.body_pose(s, f.part) @ f.rel_part
         self.pushing = {}
         followed = {f.part for f in self.follows.values()}
-        for hand in HANDS:
-            if self.holding(hand) is not None:
-                continue
-            for unit, u in self.units.items():
-                if u.kind != "part" or unit in followed or not len(u.geoms):
-                    continue
-                values = self._resolve_push(hand, unit, free_targets, joint_targets, hands_next)
+        parts = [unit for unit, u in self.units.items() if u.kind == "part" and unit not in followed and len(u.geoms)]
+        pushers = [hand for hand in HANDS if self.holding(hand) is None]
+        s = self._scratch_from(free_targets, joint_targets, hands_next) if parts and pushers else None
+        for hand in pushers:
+            for unit in parts:
+                u = self.units[unit]
+                values = self._resolve_push(hand, unit, s)
                 if values:
                     joint_targets.update(values)
                     self.pushing[hand] = unit

@@ -7,9 +7,10 @@ binocular camera at its size and frame rate and written as left.mp4 / right.mp4 
 CRF 10, one thread, bit-exact flags: the same spec gives the same bytes), calibration.json
 (world.camera.calibration of the workcell camera) and groundtruth.json (ISSUE3 contract; extra
 fields: per-marker visibility, the part a hand holds or pushes, object joint values, poses of
-loose parts such as a lid or a cap). Everything is written
-into a temporary sibling of the output folder that is renamed into place at the end; an
-interrupted render leaves nothing (and the previous folder, if any, intact).
+loose parts such as a lid or a cap). Everything is written into a temporary sibling of the output
+folder that is renamed into place at the end; an interrupted render leaves nothing (and the
+previous folder, if any, intact). The frame rate is the workcell camera's (the contract's 20 fps)
+unless fps= is given; the teaching's own fps field is not used.
 
 Marker visibility in the left view: the marker centre projects inside the image and at least 3 of
 7 rays from the left camera (to the marker's centre and to six points at 0.7 radius on its
@@ -36,16 +37,18 @@ import imageio_ffmpeg  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..motion.errors import MotionError  # noqa: E402
 from ..motion.keyposes import teaching_keyframes  # noqa: E402
 from ..spec.loader import LoadedTask  # noqa: E402
 from ..world.camera import calibration as camera_calibration  # noqa: E402
 from ..world.render import SceneRenderer  # noqa: E402
 from ..world.robot import ARMS  # noqa: E402
-from ..world.scene import Scene, build_scene  # noqa: E402
+from ..world.scene import Scene, SceneBuildError, build_scene  # noqa: E402
 from ..world.state import frame_pose, joint_value, object_joints  # noqa: E402
 from . import glove  # noqa: E402
 from .errors import DemoError  # noqa: E402
-from .hand_model import CLOSED_EMPTY, HANDS, OPEN, HandGeometry, HandShape, grasp_shape, hand_mjcf  # noqa: E402
+from .hand_model import (CLOSED_EMPTY, HANDS, OPEN, HandGeometry, HandShape, grasp_shape, hand_assets,  # noqa: E402
+                         hand_mjcf)
 from .ingest import CALIBRATION_FILE, GROUNDTRUTH_FILE, RawVideo, commit_folder, load_raw_video, temp_sibling  # noqa: E402
 from .interaction import ObjectWorld  # noqa: E402
 from .timeline import HandTimeline  # noqa: E402
@@ -75,6 +78,11 @@ def open_writer(path: Path, width: int, height: int, fps: float):
 
 # --------------------------------------------------------------------------- the demo model
 
+def probe_half_sizes(gripper) -> tuple[float, float, float]:
+    """Half sizes of one robot finger (x: width, y: thickness along the jaw, z: length)."""
+    return gripper.finger_width_m / 2, gripper.finger_thickness_m / 2, gripper.finger_length_m / 2
+
+
 def demo_model_xml(scene: Scene) -> str:
     """The scene's MJCF without the robot arms, plus the two gloved hands."""
     root = ET.fromstring(scene.xml)
@@ -92,9 +100,13 @@ def demo_model_xml(scene: Scene) -> str:
         for child in list(el):
             if any(str(v).startswith(prefixes) for v in child.attrib.values()):
                 el.remove(child)
-    g = scene.task.workcell.robot.gripper
-    probe = (g.finger_width_m / 2, g.finger_thickness_m / 2, g.finger_length_m / 2)
+    probe = probe_half_sizes(scene.task.workcell.robot.gripper)
+    asset = root.find("asset")
+    if asset is None:
+        asset = ET.SubElement(root, "asset")
     for hand in HANDS:
+        for material in hand_assets(hand):
+            asset.append(ET.fromstring(material))
         world.append(ET.fromstring(hand_mjcf(hand, probe)))
     return ET.tostring(root, encoding="unicode")
 
@@ -131,8 +143,11 @@ class DemoSimulation:
         self.fps = float(fps or cam.fps)
         if not self.fps > 0:
             raise DemoError(f"{task.path}: fps must be positive, got {fps}")
-        self.scene = build_scene(task)
-        kfs = teaching_keyframes(self.scene)
+        try:
+            self.scene = build_scene(task)
+            kfs = teaching_keyframes(self.scene)
+        except (SceneBuildError, MotionError) as exc:
+            raise DemoError(f"{task.path}: cannot set up the demonstration: {exc}", file=str(task.path)) from exc
         if keyframes is not None:
             if keyframes < 1:
                 raise DemoError(f"{task.path}: keyframes={keyframes}: render at least one keyframe")
@@ -151,8 +166,8 @@ class DemoSimulation:
         mujoco.mj_resetData(self.model, self.data)
         g = task.workcell.robot.gripper
         self.gripper = g
-        probe = (g.finger_width_m / 2, g.finger_thickness_m / 2, g.finger_length_m / 2)
-        self.geoms = {h: HandGeometry(self.model, h, probe, g.tcp_depth_m) for h in HANDS}
+        self.geoms = {h: HandGeometry(self.model, h, probe_half_sizes(g), g.tcp_depth_m, np.asarray(cam.position))
+                      for h in HANDS}
         self.anim = {h: ShapeAnimation(0.0, OPEN, OPEN, g.max_opening_m, g.max_opening_m, 0.0) for h in HANDS}
         self.ramp = float(np.clip(0.7 * task.spec.teaching.hold_s, 0.2, 0.4))
         self.world = ObjectWorld(self.model, self.data, self.scene, self.geoms, self.fps)
@@ -169,15 +184,17 @@ class DemoSimulation:
         return self.timeline.n_frames
 
     def _pose_hands(self, t: float) -> dict[str, np.ndarray]:
+        poses = {h: self.timeline.pose(h, t) for h in HANDS}
         for h in HANDS:
-            self.geoms[h].set_shape(*self.anim[h].at(t))
-        return {h: self.timeline.pose(h, t) for h in HANDS}
+            self.geoms[h].set_shape(*self.anim[h].at(t), poses[h])
+        return poses
 
     def _grip_event(self, e, t: float) -> None:
         m, d, g = self.model, self.data, self.gripper
         shape_now, open_now = self.anim[e.hand].at(t)
+        T = self.world.tcp_pose(d, e.hand)
         if e.grip == "closed":
-            self.geoms[e.hand].set_shape(shape_now, 0.0)   # contact is tested with the closed fingers
+            self.geoms[e.hand].set_shape(shape_now, 0.0, T)   # contact is tested with the closed fingers
             mujoco.mj_kinematics(m, d)
             unit = self.world.grasp(e.hand, self.keyframes[e.keyframe].targets[e.hand].ref)
             to = grasp_shape(*self.world.grasp_extent(e.hand, unit)) if unit is not None else CLOSED_EMPTY
@@ -185,7 +202,7 @@ class DemoSimulation:
         else:
             self.world.release(e.hand)
             self.anim[e.hand] = ShapeAnimation(t, shape_now, OPEN, open_now, g.max_opening_m, self.ramp)
-        self.geoms[e.hand].set_shape(*self.anim[e.hand].at(t))
+        self.geoms[e.hand].set_shape(*self.anim[e.hand].at(t), T)
 
     def frames(self):
         """Advance frame by frame; yields the frame index with self.data at that frame."""

@@ -20,11 +20,12 @@ from ..motion.keyposes import BimanualKeyframe, keypose_rotation
 from .hand_model import HANDS
 
 TAIL_S = 0.5
-# Rest poses (world): TCP position, approach, jaw. The right palm faces +jaw and the left palm
-# -jaw (hand_model.py), so both palms face down here.
+# Rest poses (world): TCP position, approach, jaw. Fingers pointing in toward the table's middle,
+# seen from the side by the camera; the right palm faces +jaw and the left palm -jaw
+# (hand_model.py), so both palms face down here.
 REST = {
-    "L": ((-0.12, 0.28, 0.12), (1.0, -0.25, -0.45), (0.0, 0.0, 1.0)),
-    "R": ((-0.12, -0.28, 0.12), (1.0, 0.25, -0.45), (0.0, 0.0, -1.0)),
+    "L": ((-0.12, 0.28, 0.12), (0.6, -1.0, -0.3), (0.3, 0.0, 1.0)),
+    "R": ((-0.12, -0.28, 0.12), (0.6, 1.0, -0.3), (-0.3, 0.0, -1.0)),
 }
 
 
