@@ -1,0 +1,256 @@
+"""Keyframe extraction on hand tracks that move as the demo renderer moves the teacher's hands
+(tests/keyframe_tracks.py: the teaching played by demo.timeline, plus tracker-like errors), the
+asset check, the JSON asset and the Fig. 5 picture.
+
+The teaching (frames of arrival, arms) is used here only as the answer to score against.
+"""
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from keyframe_tracks import TrackNoise, recall_within, synthetic_tracks
+from yoto_pipeline.keyframes import (ExtractionConfig, KeyframeError, Keyframes, check_keyframes,
+                                     extract_keyframes)
+from yoto_pipeline.keyframes.figures import keyframes_figure
+from yoto_pipeline.motion.keyposes import ref_object
+from yoto_pipeline.perception.objects import ObjectObservation, ObservedObject
+from yoto_pipeline.perception.segmentation import object_targets
+from yoto_pipeline.perception.tracks import HandTrack, HandTracks
+from yoto_pipeline.spec import discover_task_files, load_task
+from yoto_pipeline.world.camera import calibration
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = discover_task_files(ROOT / "task_specs") + [ROOT / "tests" / "fixtures" / "pick_box.yaml"]
+TRACKER = TrackNoise(position_m=0.0005, depth_m=0.0005, rotation_deg=1.5)   # the glove tracker's jitter
+HARSH = TrackNoise(position_m=0.001, depth_m=0.0015, rotation_deg=2.0)      # 2-3x that
+
+
+def box_observation(task) -> ObjectObservation:
+    """Object clouds as a perfect segmenter would give them: points on each object's expected box
+    (the spec's sizes at the teaching placement)."""
+    objects = {}
+    for t in object_targets(task):
+        u, v, w = np.meshgrid(np.linspace(-0.5, 0.5, 9), np.linspace(-0.5, 0.5, 9), np.linspace(0, 1, 7))
+        local = np.column_stack([u.ravel() * t.footprint_m[0], v.ravel() * t.footprint_m[1], w.ravel() * t.height_m])
+        surface = (np.abs(u.ravel()) == 0.5) | (np.abs(v.ravel()) == 0.5) | (w.ravel() == 1)
+        c, s = np.cos(np.radians(t.yaw_deg)), np.sin(np.radians(t.yaw_deg))
+        R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        pts = local[surface] @ R.T + np.array([*t.xy, 0.0])
+        objects[t.name] = ObservedObject(t.name, pts, np.ones_like(pts))
+    T = calibration(task.workcell.camera).T_world_camera
+    return ObjectObservation(task.name, 0, "test-boxes", objects, np.zeros((1, 3)), np.zeros((1, 3)),
+                             np.array([0, 0, 1.0, 0]), T)
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    return {p.stem: load_task(p) for p in TASKS}
+
+
+@pytest.mark.parametrize("path", TASKS, ids=[p.stem for p in TASKS])
+def test_count_mask_and_timing_match_the_teaching(path, loaded):
+    task = loaded[path.stem]
+    tracks, timeline = synthetic_tracks(task, seed=0, noise=TRACKER)
+    kf = extract_keyframes(tracks, task, box_observation(task))
+    check = check_keyframes(kf, task)
+    assert check.passed, check.describe() + f"\nfound {kf.frames}\ntruth {timeline.keyframe_frames}"
+    assert recall_within(kf.frames, timeline.keyframe_frames, 2) >= 0.8, (kf.frames, timeline.keyframe_frames)
+    # the motion mask comes from which hand moves: async keyframes move exactly one arm
+    if not task.spec.synchronous:
+        assert all(len(k.arms) == 1 for k in kf.keyframes)
+    # keyposes are where the hands stopped, up to the tracks' errors (their drift alone is ~5 mm)
+    errs = []
+    for k, tk in zip(kf.keyframes, timeline.keyframes):
+        for arm, target in tk.targets.items():
+            err = np.linalg.norm(np.asarray(k.poses[arm].position) - target.pose[:3, 3])
+            assert err < 0.02, f"{task.name} keyframe {k.index + 1} arm {arm}: keypose {err * 1000:.0f} mm off"
+            errs.append(err)
+    assert np.median(errs) < 0.008, np.median(errs)
+
+
+def test_exact_tracks_give_exact_frames(loaded):
+    """Without tracking errors the keyframes land on the arrivals: all but one or two within two
+    frames, most within one (the smoothed speed falls a frame late after short motions)."""
+    quiet = TrackNoise(0, 0, 0, 0, 0, 0, 0, (1, 1), 0, 0)
+    hits = hits1 = total = 0
+    for name, task in loaded.items():
+        tracks, timeline = synthetic_tracks(task, seed=0, noise=quiet)
+        kf = extract_keyframes(tracks, task)
+        assert check_keyframes(kf, task).passed, (name, kf.frames, timeline.keyframe_frames)
+        hits += recall_within(kf.frames, timeline.keyframe_frames, 2) * len(timeline.keyframe_frames)
+        hits1 += recall_within(kf.frames, timeline.keyframe_frames, 1) * len(timeline.keyframe_frames)
+        total += len(timeline.keyframe_frames)
+    assert hits / total >= 0.97 and hits1 / total >= 0.8, (hits / total, hits1 / total)
+
+
+def test_robust_to_harsher_tracking_errors(loaded):
+    """At 2-3x the tracker's jitter (plus glitches, gaps, late and flickering grip states) most
+    tasks still come out exactly right and keyframes stay on time."""
+    ok = total = 0
+    recalls = []
+    for name, task in loaded.items():
+        for seed in (1, 2):
+            tracks, timeline = synthetic_tracks(task, seed=seed, noise=HARSH)
+            kf = extract_keyframes(tracks, task)
+            ok += check_keyframes(kf, task).passed
+            total += 1
+            recalls.append(recall_within(kf.frames, timeline.keyframe_frames, 2))
+    assert ok / total >= 0.8, f"{ok}/{total} exact"
+    assert np.mean(recalls) >= 0.9, np.mean(recalls)
+
+
+def test_tied_objects_follow_the_teaching_references(loaded):
+    """The nearest object, with grasped objects carried and placed ones resting on their support,
+    is the object the teaching's keypose refers to (pull drawer: all ten)."""
+    agree = total = 0
+    for name in ("pull_drawer", "reorient_pen", "pick_box"):
+        task = loaded[name]
+        tracks, _ = synthetic_tracks(task, seed=0, noise=TRACKER)
+        kf = extract_keyframes(tracks, task, box_observation(task))
+        for k, tk in zip(kf.keyframes, task.spec.teaching.keyframes):
+            for arm in k.arms:
+                ref = ref_object(getattr(tk, arm).ref)
+                if ref is None:
+                    continue
+                total += 1
+                agree += k.poses[arm].tied_object == ref
+                if name == "pull_drawer":
+                    assert k.poses[arm].tied_object == ref, (k.index + 1, arm, k.poses[arm].tied_object, ref)
+    assert agree / total >= 0.9, f"{agree}/{total}"
+
+
+def _still_tracks(n: int, fps: float = 20.0) -> HandTracks:
+    hands = {}
+    for h, y in (("L", 0.2), ("R", -0.2)):
+        tr = HandTrack.empty(n)
+        tr.center_3d[:] = (0.0, y, 0.15)
+        tr.rotation[:] = np.eye(3)
+        tr.detected[:] = True
+        hands[h] = tr
+    return HandTracks(fps=fps, n_frames=n, hands=hands, dropouts=[])
+
+
+def _move(track: HandTrack, f0: int, f1: int, delta) -> None:
+    """Minimum-jerk move of the centre by delta over frames [f0, f1], holding after."""
+    tau = np.clip((np.arange(len(track.center_3d)) - f0) / (f1 - f0), 0, 1)
+    s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+    track.center_3d[:] = track.center_3d[0] + s[:, None] * np.asarray(delta)
+
+
+def test_grip_change_without_motion_is_a_keyframe_and_during_a_pause_is_absorbed(loaded):
+    task = loaded["pick_box"]  # asynchronous
+    tracks = _still_tracks(120)
+    _move(tracks["L"], 10, 30, (0.1, 0.0, 0.0))   # L arrives at frame 30 ...
+    tracks["L"].grip[34:] = 1                    # ... and closes 4 frames later (absorbed)
+    tracks["R"].grip[80:] = 1                    # R closes without moving: its own keyframe
+    kf = extract_keyframes(tracks, task)
+    assert kf.frames == [30, 80] and kf.motion_mask_string == "L R"
+    assert kf.keyframes[0].sources == ["pause", "grip"] and kf.keyframes[0].poses["L"].grip == "closed"
+    assert kf.keyframes[1].sources == ["grip"] and kf.keyframes[1].poses["R"].grip == "closed"
+    assert kf.keyframes[1].poses["L"].grip == "closed" and not kf.keyframes[1].poses["L"].moved
+
+
+def test_synchronous_far_apart_keyframes_are_densified(loaded):
+    task = loaded["flip_basket"]  # synchronous
+    tracks = _still_tracks(160)
+    for h in ("L", "R"):
+        tr = tracks[h]
+        start = tr.center_3d[0].copy()
+        _move(tr, 5, 25, (0.05, 0.0, 0.0))                        # keyframe 1 at frame 25
+        tau = np.clip((np.arange(160) - 45) / 60, 0, 1)
+        s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+        tr.center_3d[45:] = start + np.array([0.05, 0.0, 0.0]) + s[45:, None] * np.array([0.0, 0.0, 0.55])
+    kf = extract_keyframes(tracks, task)
+    assert [k.sources for k in kf.keyframes] == [["pause"], ["densified"], ["pause"]]
+    assert kf.motion_mask_string == "LR LR LR"
+    mid = kf.keyframes[1].poses["L"].position
+    assert 0.2 < mid[2] - 0.15 < 0.35, mid  # about half way up the 55 cm path
+    off = extract_keyframes(tracks, task, config=ExtractionConfig(densify=False))
+    assert off.count == 2
+
+
+def test_keyposes_in_camera_frame_match_world(loaded):
+    task = loaded["pull_drawer"]
+    obs = box_observation(task)
+    tracks, _ = synthetic_tracks(task, seed=0, noise=TRACKER)
+    kf = extract_keyframes(tracks, task, obs)
+    T = obs.T_world_camera
+    for k in kf.keyframes:
+        for arm, p in k.poses.items():
+            world = T[:3, :3] @ np.asarray(p.position_camera) + T[:3, 3]
+            np.testing.assert_allclose(world, p.position, atol=1e-6)
+            np.testing.assert_allclose(T[:3, :3] @ np.asarray(p.rotation_camera), p.rotation, atol=1e-6)
+            R = np.asarray(p.rotation)
+            np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-6)
+    # without an observation there is no camera pose: no camera-frame keyposes, no tied objects
+    bare = extract_keyframes(tracks, task)
+    assert all(p.position_camera is None and p.tied_object is None for k in bare.keyframes for p in k.poses.values())
+    assert bare.frames == kf.frames
+
+
+def test_json_roundtrip_and_errors(loaded, tmp_path):
+    task = loaded["pull_drawer"]
+    tracks, _ = synthetic_tracks(task, seed=0, noise=TRACKER)
+    kf = extract_keyframes(tracks, task, box_observation(task))
+    path = kf.save(tmp_path / "keyframes.json")
+    back = Keyframes.load(path)
+    assert back == kf and back.motion_mask == task.spec.motion_mask
+    assert [i for i, _ in back.arm_keyposes("L")] == [k for k, m in enumerate(task.spec.motion_mask) if m[0]]
+    data = json.loads(path.read_text())
+    data["keyframes"][3]["frame"] = data["keyframes"][2]["frame"]
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(KeyframeError, match=r"bad.json.*keyframe 3 at frame \d+ is not after keyframe 2"):
+        Keyframes.load(tmp_path / "bad.json")
+    (tmp_path / "other.json").write_text(json.dumps({"schema": "something/else"}))
+    with pytest.raises(KeyframeError, match="other.json.*schema"):
+        Keyframes.load(tmp_path / "other.json")
+    with pytest.raises(KeyframeError, match="missing.json"):
+        Keyframes.load(tmp_path / "missing.json")
+
+
+def test_check_reports_count_and_first_mask_difference(loaded):
+    task = loaded["pull_drawer"]
+    tracks, _ = synthetic_tracks(task, seed=0, noise=TRACKER)
+    kf = extract_keyframes(tracks, task)
+    assert check_keyframes(kf, task).passed
+    data = kf.model_dump(by_alias=True)
+    data["keyframes"] = data["keyframes"][:2] + data["keyframes"][3:]
+    for i, k in enumerate(data["keyframes"]):
+        k["index"] = i
+    short = Keyframes.model_validate(data)
+    res = check_keyframes(short, task)
+    assert not res.passed and not res.count_ok and not res.mask_ok
+    assert "derived 9 keyframes" in res.describe() and "says 10" in res.describe()
+    assert "first at keyframe 3" in res.describe()
+    assert res.metadata()["derived_mask"] == "R R R L L L L L R"
+
+
+def test_missing_hand_is_an_error_that_names_it(loaded):
+    task = loaded["pull_drawer"]
+    tracks = _still_tracks(50)
+    tracks["R"].center_3d[:] = np.nan
+    with pytest.raises(KeyframeError, match=r"hand R.*tracked in 0 of 50 frames"):
+        extract_keyframes(tracks, task)
+    del tracks.hands["R"]
+    with pytest.raises(KeyframeError, match="no hand R"):
+        extract_keyframes(tracks, task)
+    with pytest.raises(KeyframeError, match="no keyframe found"):
+        extract_keyframes(_still_tracks(50), task)
+
+
+def test_figure_png(loaded, tmp_path):
+    import matplotlib.image as mpimg
+
+    task = loaded["pull_drawer"]
+    tracks, _ = synthetic_tracks(task, seed=0, noise=TRACKER)
+    for tr in tracks.hands.values():  # image positions of the fingertips, as the tracker gives them
+        tr.keypoints_2d[:, 1:] = np.array([320.0, 240.0]) + 400 * tr.center_3d[:, None, :2]
+    kf = extract_keyframes(tracks, task)
+    data = keyframes_figure(tracks, kf, tmp_path / "fig.png", calibration=calibration(task.workcell.camera))
+    img = mpimg.imread(io.BytesIO(data), format="png")
+    assert img.shape[0] > 400 and img.shape[1] > 1200
+    assert (tmp_path / "fig.png").read_bytes() == data
+    assert img[..., :3].std() > 0.05  # not blank
