@@ -59,10 +59,7 @@ def _run(combo: dict[str, str]):
 
 
 def _describe(result, rec) -> str:
-    return "\n".join([result.summary(), result.execution.summary(),
-                      *(f"  {s.name}: {'ok' if s.passed else 'FAIL'} {s.detail}" for s in result.substeps),
-                      *(f"  {f}" for f in result.execution.failures),
-                      f"  wall {result.wall_time_s:.2f} s, sim {result.sim_time_s:.2f} s",
+    return "\n".join([*result.report(),
                       f"  in the hands: turned {rec['turn_deg']:.2f} deg, slipped {rec['slip_m'] * 1000:.2f} mm"])
 
 

@@ -60,10 +60,7 @@ def _run(combo: dict[str, str]):
 
 
 def _describe(result, rec) -> str:
-    return "\n".join([result.summary(), result.execution.summary(),
-                      *(f"  {s.name}: {'ok' if s.passed else 'FAIL'} {s.detail}" for s in result.substeps),
-                      *(f"  {f}" for f in result.execution.failures),
-                      f"  wall {result.wall_time_s:.2f} s, sim {result.sim_time_s:.2f} s",
+    return "\n".join([*result.report(),
                       f"  bottle leaned up to {rec['bottle_tilt_deg']:.1f} deg; {rec['early_spill']} particle(s) "
                       f"out of it before it leaned {POUR_TILT_DEG:g} deg; mug tilted up to "
                       f"{rec['mug_tilt_deg']:.2f} deg"])

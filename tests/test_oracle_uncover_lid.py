@@ -57,10 +57,7 @@ def _run(task, combo: dict[str, str]):
 
 
 def _describe(result, rec=None) -> str:
-    lines = [result.summary(), result.execution.summary(),
-             *(f"  {s.name}: {'ok' if s.passed else 'FAIL'} {s.detail}" for s in result.substeps),
-             *(f"  {f}" for f in result.execution.failures),
-             f"  wall {result.wall_time_s:.2f} s, sim {result.sim_time_s:.2f} s"]
+    lines = result.report()
     if rec is not None:
         lines.append(f"  box shift {rec['box_shift_m'] * 1000:.2f} mm, lid slip {rec['lid_slip_m'] * 1000:.2f} mm")
     return "\n".join(lines)

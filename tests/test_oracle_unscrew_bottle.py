@@ -75,10 +75,7 @@ def _run(combo: dict[str, str]):
 @pytest.mark.parametrize("combo", COMBOS, ids=lambda c: "-".join(c.values()))
 def test_teaching_passes_every_substep(combo):
     result, rec, ends = _run(combo)
-    lines = [result.summary(), result.execution.summary(),
-             *(f"  {s.name}: {'ok' if s.passed else 'FAIL'} {s.detail}" for s in result.substeps),
-             *(f"  {f}" for f in result.execution.failures),
-             f"  wall {result.wall_time_s:.2f} s, sim {result.sim_time_s:.2f} s"]
+    lines = result.report()
     assert result.success, "\n".join(lines)
     assert rec["freed_at"] is not None and rec["ref"] is not None, "the cap never came free\n" + "\n".join(lines)
     # keyframe k (1-based) runs from ends[k-2] to ends[k-1]: the cap frees in the last stroke

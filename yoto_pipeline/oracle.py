@@ -77,6 +77,13 @@ class OracleResult:
         tail = "" if first_fail is None else f"; first failure {first_fail.name}: {first_fail.detail}"
         return f"{self.task} [{inst}]: {self.length}/{self.total} substeps{tail}"
 
+    def report(self) -> list[str]:
+        """The summary, then one line per substep and per execution failure, then the timing."""
+        return [self.summary(), self.execution.summary(),
+                *(f"  {s.name}: {'ok' if s.passed else 'FAIL'} {s.detail}" for s in self.substeps),
+                *(f"  {f}" for f in self.execution.failures),
+                f"  wall {self.wall_time_s:.2f} s, sim {self.sim_time_s:.2f} s"]
+
 
 @dataclass
 class OracleSummary:
