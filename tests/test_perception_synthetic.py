@@ -32,29 +32,27 @@ from yoto_pipeline.world.scene import build_scene  # noqa: E402
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "pick_box.yaml"
 FPS = 20.0
 
-# Marker centres in the hand (TCP-equivalent) frame: z along the fingers, y the palm normal (back of
-# the hand at +y); the fingertip mean is the origin; index at -x, ring at +x and the wrist at their
-# jaw coordinate, so Alg.1 @ HAND_TO_TCP is exactly the hand frame.
-YF = 0.0025
-MARKERS_LOCAL = {"wrist": (0.0, YF, -0.15), "thumb_tip": (-0.06, -0.01, -0.03), "index_tip": (-0.025, YF, 0.0),
-                 "middle_tip": (0.0, YF, 0.04), "ring_tip": (0.025, YF, 0.0), "pinky_tip": (0.06, YF, -0.01)}
-LOCAL = np.array([MARKERS_LOCAL[m] for m in glove.MARKERS])
+# Marker centres in the hand (TCP-equivalent) frame: the glove's own layout (glove.marker_layout) for
+# a half-open hand, so that the fingertip mean is the origin and Alg.1 @ HAND_TO_TCP is exactly the
+# hand frame; the fingers here are plain capsules from the palm to each marker.
+SHAPE = glove.HandShape(reach=0.065, spread=0.06, alpha_deg=60.0)
+LOCAL = {h: glove.marker_layout(SHAPE, h) for h in ("L", "R")}
 HIDDEN = (0.0, 0.0, -5.0)
 
 
 def _glove_xml(hand: str) -> str:
     g = " ".join(str(c) for c in glove.GLOVE_BASE_RGB) + " 1"
     vis = 'contype="0" conaffinity="0" group="2"'
-    yb = YF - 0.013
     out = [f'<body name="glove_{hand}" mocap="true" pos="{HIDDEN[0]} {HIDDEN[1]} {HIDDEN[2]}">',
-           f'<geom type="box" pos="0 {yb} -0.1" size="0.035 0.008 0.045" rgba="{g}" {vis}/>',
-           f'<geom type="capsule" fromto="0 -0.03 -0.175 0 -0.03 -0.38" size="0.022" rgba="{g}" {vis}/>']
-    for m, p in MARKERS_LOCAL.items():
+           f'<geom type="box" pos="0 0 -0.1" size="0.035 0.008 0.045" rgba="{g}" {vis}/>',
+           f'<geom type="capsule" fromto="0 0 -0.2 0 0 -0.4" size="0.018" rgba="{g}" {vis}/>']
+    for m, p in zip(glove.MARKERS, LOCAL[hand]):
         c = " ".join(str(v) for v in glove.PALETTES[hand][m])
         if m != "wrist":
-            base = (-0.03, yb, -0.1) if m == "thumb_tip" else (p[0] * 0.8, yb, -0.06)
-            out.append(f'<geom type="capsule" fromto="{base[0]} {base[1]} {base[2]} {p[0]} {p[1] - 0.013} '
-                       f'{p[2] - 0.004}" size="0.0065" rgba="{g}" {vis}/>')
+            base = np.array([p[0] * 0.8, 0.0, -0.06])
+            end = p - 0.016 * (p - base) / np.linalg.norm(p - base)
+            out.append(f'<geom type="capsule" fromto="{base[0]} {base[1]} {base[2]} {end[0]} {end[1]} '
+                       f'{end[2]}" size="0.0065" rgba="{g}" {vis}/>')
         out.append(f'<geom type="sphere" pos="{p[0]} {p[1]} {p[2]}" size="{glove.MARKER_RADIUS_M}" '
                    f'rgba="{c} 1" {vis}/>')
     out.append("</body>")
@@ -107,8 +105,8 @@ class GloveScene:
         return load_raw_video(folder)
 
 
-def _markers(pose) -> np.ndarray:
-    return np.asarray(pose[0]) + LOCAL @ np.asarray(pose[1]).T
+def _markers(pose, hand: str) -> np.ndarray:
+    return np.asarray(pose[0]) + LOCAL[hand] @ np.asarray(pose[1]).T
 
 
 def _motion(n=30):
@@ -155,7 +153,7 @@ def test_2d_detection_on_decoded_frames(scene, moving):
                 assert hand not in dets, f"frame {f}: hand {hand} is out of view but was detected"
                 continue
             d = dets[hand]
-            truth = rig.project(_markers(poses[f][hand]), "left")
+            truth = rig.project(_markers(poses[f][hand], hand), "left")
             errs += list(np.linalg.norm(d.keypoints[d.seen] - truth[d.seen], axis=1))
     errs = np.array(errs)
     assert len(errs) > 0.8 * 6 * (18 + 28)
@@ -172,7 +170,7 @@ def test_stereo_centre_beats_monocular(moving):
         for f, p in enumerate(poses):
             if p[hand] is None or tr.interpolated[f]:
                 continue
-            m = _markers(p[hand])
+            m = _markers(p[hand], hand)
             centre = m[1:].mean(axis=0)
             assert np.allclose(centre, p[hand][0])  # the fingertip mean is the TCP position
             err.append(np.linalg.norm(tr.center_3d[f] - centre) * 1000)
@@ -220,27 +218,33 @@ def test_tracks_roundtrip_and_speed(moving, tmp_path):
     assert cpu_rate >= 20, f"{cpu_rate:.1f} frame pairs per CPU-second (wall {wall_rate:.1f}/s)"
 
 
-def test_grip_from_contact_with_a_can(scene, tmp_path):
+def test_touch_without_closing_is_contact_not_a_grasp(scene, tmp_path):
     """The right hand's middle fingertip comes to touch the can (marker surface on the can's
-    surface) for frames 6-15 and backs off; the left hand stays clear of everything. Closed exactly
-    while touching, from local stereo alone and with the observed can cloud as well."""
+    surface) for frames 6-15 and backs off, its fingers never closing; the left hand stays clear of
+    everything. Touching exactly then, from local stereo alone and with the observed can cloud as
+    well; the grip stays open (a press, not a grasp)."""
     xs = [-0.22, -0.19, -0.16, -0.13, -0.11, -0.095] + [-0.081] * 10 + [-0.095, -0.11, -0.13, -0.16, -0.19, -0.22]
-    Rr = _rot((1, 0, 0), (0, 0, 1))
+    Rr = _rot((1, 0, 0), (0, 1, 0))  # jaw sideways: only the middle and index tips come near the can
     Ll = (np.array([-0.02, 0.2, 0.2]), _rot((0.7, -0.2, -0.5), (-0.6, 0.0, 0.3)))
-    frames = [scene.render({"R": (np.array([x, -0.15, 0.06 - YF]), Rr), "L": Ll}) for x in xs]
+    middle = LOCAL["R"][glove.MARKERS.index("middle_tip")]
+    frames = [scene.render({"R": (np.array([x + 0.04, -0.15, 0.06]) - Rr @ middle, Rr), "L": Ll}) for x in xs]
     raw = scene.write_raw_video(tmp_path / "raw_touch", frames)
     want = np.array([0] * 6 + [1] * 10 + [0] * 6)
     stereo_only = track_hands(raw, "glove", None)
-    got = stereo_only["R"].grip
-    assert np.sum(got != want) <= 1 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
-    assert not stereo_only["L"].grip.any()
+    got = stereo_only["R"].touching
+    # the index tip comes within touching distance a frame or two before and after the middle tip does
+    assert np.sum(got != want) <= 3 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
+    assert not stereo_only["L"].touching.any()
+    assert not stereo_only["R"].grip.any() and not stereo_only["L"].grip.any()
     rng = np.random.default_rng(3)
     th, z = rng.uniform(0, 2 * np.pi, 3000), rng.uniform(0, 0.10, 3000)
     can = np.column_stack([0.03 * np.cos(th), -0.15 + 0.03 * np.sin(th), z])
     with_objects = track_hands(raw, "glove", {"can": can})
-    got = with_objects["R"].grip
-    assert np.sum(got != want) <= 1 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
-    assert not with_objects["L"].grip.any()
+    got = with_objects["R"].touching
+    # the index tip comes within touching distance a frame or two before and after the middle tip does
+    assert np.sum(got != want) <= 3 and got[7:15].all() and not got[:5].any() and not got[18:].any(), got
+    assert not with_objects["L"].touching.any()
+    assert not with_objects["R"].grip.any()
     d = with_objects["R"].contact_distance
     assert np.nanmin(d[8:14]) < 0.02 and np.nanmin(d[:3]) > 0.08
 

@@ -23,6 +23,8 @@ and its left hand (mirrored) faces -jaw, so that both palms face the grasped obj
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 MARKERS = ("wrist", "thumb_tip", "index_tip", "middle_tip", "ring_tip", "pinky_tip")
@@ -77,3 +79,52 @@ def tcp_position(fingertips) -> np.ndarray:
     """The TCP-equivalent position: the mean of the five fingertips ((5, 3) in FINGERTIPS order)."""
     tips = np.asarray(fingertips, float)
     return tips.reshape(-1, 3).mean(axis=0)
+
+
+# --------------------------------------------------------------------------- marker layout
+# The glove's marker positions in the hand (TCP-equivalent) frame as a function of the hand's
+# articulation (HandShape): the renderer poses the markers with it and the tracker fits it to the
+# markers it sees, so that markers hidden by the hand's own fingers are recovered from the others.
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+TIP_DEPTH = {"thumb": -0.006, "index": 0.002, "middle": 0.006, "ring": 0.002, "pinky": -0.004}  # sums to 0
+THUMB_PINKY_ANGLE_DEG = 30.0
+WRIST_TO_TIPS_M = 0.175          # along the approach, wrist marker to the index/ring tips' plane
+
+
+@dataclass(frozen=True)
+class HandShape:
+    """Where the fingertips go: reach (m, jaw distance of the middle tip), spread (m, x scale) and
+    alpha (deg, index/ring angle from the -jaw axis)."""
+    reach: float
+    spread: float
+    alpha_deg: float
+
+    def lerp(self, other: "HandShape", s: float) -> "HandShape":
+        s = float(np.clip(s, 0.0, 1.0))
+        return HandShape(self.reach + s * (other.reach - self.reach),
+                         self.spread + s * (other.spread - self.spread),
+                         self.alpha_deg + s * (other.alpha_deg - self.alpha_deg))
+
+
+OPEN = HandShape(reach=0.05, spread=0.06, alpha_deg=45.0)
+CLOSED_EMPTY = HandShape(reach=0.02, spread=0.032, alpha_deg=50.0)
+
+
+def fingertips_local(shape: HandShape, hand: str) -> dict[str, np.ndarray]:
+    """Fingertip positions in the hand (TCP) frame; their mean is exactly the origin."""
+    a, b = np.radians(shape.alpha_deg), np.radians(THUMB_PINKY_ANGLE_DEG)
+    R, S = shape.reach, shape.spread
+    far = R * (1 + 2 * np.cos(a)) / 2
+    xy = {"thumb": (-S * np.sin(b), far), "index": (-S * np.sin(a), -R * np.cos(a)), "middle": (0.0, -R),
+          "ring": (S * np.sin(a), -R * np.cos(a)), "pinky": (S * np.sin(b), far)}
+    sign = 1.0 if hand == "R" else -1.0
+    return {f: np.array([x, sign * y, TIP_DEPTH[f]]) for f, (x, y) in xy.items()}
+
+
+def marker_layout(shape: HandShape, hand: str) -> np.ndarray:
+    """(6, 3) markers in MARKERS order in the hand frame: the wrist lies on the approach line,
+    WRIST_TO_TIPS_M behind the midpoint of the index and ring tips; the fingertips average to
+    the origin (the TCP position)."""
+    tips = fingertips_local(shape, hand)
+    wrist = (tips["index"] + tips["ring"]) / 2 - np.array([0.0, 0.0, WRIST_TO_TIPS_M])
+    return np.stack([wrist] + [tips[f] for f in FINGERS])

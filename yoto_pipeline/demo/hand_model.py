@@ -36,13 +36,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import glove
+from .glove import (CLOSED_EMPTY, FINGERS, OPEN, THUMB_PINKY_ANGLE_DEG, TIP_DEPTH, WRIST_TO_TIPS_M,  # noqa: F401
+                    HandShape, fingertips_local)
 
 HANDS = ("L", "R")
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 SEGMENTS = 3
-TIP_DEPTH = {"thumb": -0.006, "index": 0.002, "middle": 0.006, "ring": 0.002, "pinky": -0.004}  # sums to 0
-THUMB_PINKY_ANGLE_DEG = 30.0
-WRIST_TO_TIPS_M = 0.175          # along the approach, wrist marker to the index/ring tips' plane
 PALM_LENGTH_M = 0.10             # wrist to knuckles
 PALM_HALF_WIDTH_M = 0.04
 PALM_HALF_THICKNESS_M = 0.014
@@ -51,31 +49,15 @@ THUMB_BASE = (-0.032, 0.014, 0.035)   # x, toward the palm normal, ahead of the 
 FINGER_RADII = (0.0095, 0.0088, 0.008)
 THUMB_RADII = (0.0105, 0.0095, 0.009)
 BEZIER_T = (0.0, 0.4, 0.72, 1.0)
-FOREARM = (0.035, 0.22, 0.022)    # starts this far from the wrist (m), length (m), radius
+FOREARM = (0.05, 0.22, 0.022)      # starts this far from the wrist (m), length (m), radius
 ELBOWS = {"L": (-0.50, 0.28, 0.12), "R": (-0.50, -0.28, 0.12)}   # world (m): near the table edge
 FOREARM_MIN_BACK = 0.15           # the forearm's direction has at least this much -approach
-NECK_RADIUS_M = 0.0085
+NECK_RADIUS_M = 0.006            # thinner than the wrist marker, which it must not hide
+MARKER_STANDOFF_M = 0.016        # fingertip marker centre ahead of the finger's end
 PROBE_PREFIX = "probe"
 MARKER_RGB_SCALE = 0.6   # lights sum to ~1.6 at most: 0.6 keeps every channel below 255
 
 
-@dataclass(frozen=True)
-class HandShape:
-    """Where the fingertips go: reach (m, jaw distance of the middle tip), spread (m, x scale) and
-    alpha (deg, index/ring angle from the -jaw axis)."""
-    reach: float
-    spread: float
-    alpha_deg: float
-
-    def lerp(self, other: "HandShape", s: float) -> "HandShape":
-        s = float(np.clip(s, 0.0, 1.0))
-        return HandShape(self.reach + s * (other.reach - self.reach),
-                         self.spread + s * (other.spread - self.spread),
-                         self.alpha_deg + s * (other.alpha_deg - self.alpha_deg))
-
-
-OPEN = HandShape(reach=0.05, spread=0.06, alpha_deg=45.0)
-CLOSED_EMPTY = HandShape(reach=0.02, spread=0.032, alpha_deg=50.0)
 SURFACE_GAP_M = 0.004
 
 
@@ -91,17 +73,6 @@ def grasp_shape(half_x: float, half_y: float) -> HandShape:
         alpha = 40.0
         spread = 0.045
     return HandShape(reach, spread, alpha)
-
-
-def fingertips_local(shape: HandShape, hand: str) -> dict[str, np.ndarray]:
-    """Fingertip positions in the hand (TCP) frame; their mean is exactly the origin."""
-    a, b = np.radians(shape.alpha_deg), np.radians(THUMB_PINKY_ANGLE_DEG)
-    R, S = shape.reach, shape.spread
-    far = R * (1 + 2 * np.cos(a)) / 2
-    xy = {"thumb": (-S * np.sin(b), far), "index": (-S * np.sin(a), -R * np.cos(a)), "middle": (0.0, -R),
-          "ring": (S * np.sin(a), -R * np.cos(a)), "pinky": (S * np.sin(b), far)}
-    sign = 1.0 if hand == "R" else -1.0
-    return {f: np.array([x, sign * y, TIP_DEPTH[f]]) for f, (x, y) in xy.items()}
 
 
 @dataclass(frozen=True)
@@ -163,14 +134,20 @@ def hand_points(shape: HandShape, hand: str, T_world_tcp: np.ndarray | None = No
         tip = tips[f]
         lateral = np.array([tip[0], tip[1], base[2]])
         ctrl = 0.6 * lateral + 0.4 * (base + tip) / 2
-        fingers[f] = _bezier(base, ctrl, tip, BEZIER_T)
+        # the finger stops short of its marker so that the marker stands out past the fingertip,
+        # visible from the front and the sides instead of half-buried in the finger's end cap
+        end = tip - MARKER_STANDOFF_M * (tip - ctrl) / max(float(np.linalg.norm(tip - ctrl)), 1e-9)
+        fingers[f] = _bezier(base, ctrl, end, BEZIER_T)
     markers = {"wrist": wrist}
     markers.update({f"{f}_tip": tips[f] for f in FINGERS})
     palm_center = wrist + np.array([0.0, 0.0, 0.012 + PALM_LENGTH_M / 2 - 0.006])
     arm = forearm_direction(T_world_tcp, hand, wrist, camera)
     start = wrist + FOREARM[0] * arm
     forearm = (start, start + FOREARM[1] * arm)
-    neck = (start, wrist + 0.014 * z)
+    # the neck joins the sleeve to the palm behind the wrist marker (toward the back of the hand),
+    # so the marker sits on the wrist's surface instead of around the neck
+    back = -np.array([0.0, sign, 0.0]) * (glove.MARKER_RADIUS_M * 0.6)
+    neck = (start + back, wrist + back + 0.014 * z)
     return HandPoints({m: markers[m] for m in glove.MARKERS}, fingers, palm_center, forearm, neck)
 
 

@@ -228,6 +228,10 @@ class ContactTracker:
     def is_closed(self, hand: str) -> bool:
         return self.closed.get(hand, False)
 
+    def grasping(self, hand: str) -> bool:
+        """The hand touches an object and has closed its fingers on it (it carries it along)."""
+        return self.is_closed(hand) and hand in self.attached
+
     def model_distances(self, tips: np.ndarray) -> tuple[np.ndarray, str | None]:
         """Per fingertip, the distance to the nearest observed object's cloud, and that object."""
         best, name = np.full(len(tips), np.inf), None
@@ -257,18 +261,15 @@ class ContactTracker:
 
     def _closed_on(self, hand: str, measured: np.ndarray, md: np.ndarray) -> bool:
         """Whether the fingers have closed since the contact began: their mutual distances shrank
-        by grip_close_m on average, or the touching fingertips came closer to the object by as
-        much (when only one side of the hand is in view)."""
+        by grip_close_m on average. A hand that only presses on, or pushes into, an object keeps its
+        fingers as they were (the tracker's glove-model fit gives every fingertip, hidden or not)."""
         onset = self._onset.get(hand)
         if onset is None:
             return False
-        pairs, d0 = onset
+        pairs, _ = onset
         shrunk = pairs - self._pairs(measured)
         ok = np.isfinite(shrunk)
-        if ok.any() and np.mean(shrunk[ok]) >= self.config.grip_close_m:
-            return True
-        near = np.isfinite(d0) & (d0 <= self.config.touch_off_model_m) & np.isfinite(md)
-        return bool(near.any() and np.mean(d0[near] - md[near]) >= 0.5 * self.config.grip_close_m)
+        return bool(ok.any() and np.mean(shrunk[ok]) >= self.config.grip_close_m)
 
     def _opened(self, hand: str, measured: np.ndarray) -> bool:
         pair = self._pairs(measured)

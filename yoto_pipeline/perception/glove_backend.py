@@ -66,6 +66,7 @@ class GloveBackend:
     """Colour-marker glove detector (the default backend for synthetic demonstrations)."""
 
     name = "glove"
+    marker_model = "glove"   # the tracker may fit demo.glove's marker layout to what it finds
 
     def __init__(self, config: GloveConfig | None = None,
                  palettes: dict[str, dict[str, tuple[float, float, float]]] | None = None,

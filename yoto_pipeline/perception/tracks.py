@@ -35,6 +35,7 @@ from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, 
 from .contact import (ContactConfig, ContactTracker, fingertip_distances, near_objects, object_clouds,
                       object_points_near_hand, remove_short_runs)
 from .errors import PerceptionError
+from .hand_fit import HandFit, HandFitConfig, fit_hand
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
 
@@ -42,6 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..demo.ingest import RawVideo
 
 SCHEMA = "yoto.hand_tracks/1"
+MONO_FIT = HandFitConfig(max_rms_m=0.08, outlier_m=1.0)
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,8 @@ class TrackingConfig:
     max_gap_s: float = 0.5                            # gaps up to this long are interpolated
     hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
     sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
+    fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
+    hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -69,7 +73,8 @@ class HandTrack:
     keypoints_3d (T, 6, 3) stereo-lifted markers, NaN where not lifted; keypoints_filled (T, 6) the
     markers of keypoints_3d filled by rigid motion from other frames; center_3d (T, 3) stereo centre
     (mean of the fingertips); center_mono_3d (T, 3) monocular-only centre; rotation (T, 3, 3) TCP-
-    equivalent orientation; grip (T,) 1 closed / 0 open; contact_distance (T, 5) fingertip to object
+    equivalent orientation; grip (T,) 1 closed (grasping: touched an object and closed the fingers on
+    it) / 0 open; touching (T,) in contact with an object, grasping or not (a press, a push); contact_distance (T, 5) fingertip to object
     distance (NaN where not measured); interpolated (T,) centre or rotation filled over a short gap.
     """
     keypoints_2d: np.ndarray
@@ -84,6 +89,7 @@ class HandTrack:
     grip: np.ndarray
     contact_distance: np.ndarray
     interpolated: np.ndarray
+    touching: np.ndarray
 
     @classmethod
     def empty(cls, n: int) -> "HandTrack":
@@ -93,7 +99,8 @@ class HandTrack:
                    keypoints_3d=np.full((n, N_KEYPOINTS, 3), nan), keypoints_filled=np.zeros((n, N_KEYPOINTS), bool),
                    center_3d=np.full((n, 3), nan), center_mono_3d=np.full((n, 3), nan),
                    rotation=np.full((n, 3, 3), nan), grip=np.zeros(n, np.int8),
-                   contact_distance=np.full((n, len(FINGERTIP_IDX)), nan), interpolated=np.zeros(n, bool))
+                   contact_distance=np.full((n, len(FINGERTIP_IDX)), nan), interpolated=np.zeros(n, bool),
+                   touching=np.zeros(n, bool))
 
     @property
     def n_frames(self) -> int:
@@ -414,6 +421,27 @@ def _center_rotation(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return center, R
 
 
+def _complete_with_model(measured: np.ndarray, filled: np.ndarray, fits: dict[int, HandFit | None], hand: str,
+                         config: HandFitConfig) -> np.ndarray:
+    """(T, 6, 3) markers: the glove model fitted per frame (the pass's fit where it tried one, else
+    a fit to the measured markers), and where that failed a fit to the markers carried in from
+    nearby frames; the carried markers stay where no fit explains them."""
+    out = filled.copy()
+    prior: HandFit | None = None
+    for t in range(len(measured)):
+        if t in fits:
+            fit = fits[t]
+        else:
+            fit = (fit_hand(measured[t], hand, prior, config)
+                   if np.isfinite(measured[t]).all(axis=1).sum() >= config.min_markers else None)
+        if fit is None and np.isfinite(filled[t]).all(axis=1).sum() >= config.min_markers:
+            fit = fit_hand(filled[t], hand, prior, config)
+        if fit is not None:
+            out[t] = fit.markers
+            prior = fit
+    return out
+
+
 # --------------------------------------------------------------------------- the stage
 
 def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
@@ -434,8 +462,14 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     cols: dict[str, dict[str, list]] = {h: {k: [] for k in ("kp", "conf", "chir", "det", "p3", "mono", "dist")}
                                         for h in HANDS}
     grips: dict[str, list[bool]] = {h: [] for h in HANDS}
+    touches: dict[str, list[bool]] = {h: [] for h in HANDS}
     contact = ContactTracker(clouds, cfg.contact)
     last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
+    fits_wanted = getattr(det_backend, "marker_model", None) == "glove"  # its keypoints follow glove.marker_layout
+    fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
+    last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
+    last_fit_frame = {h: -10 ** 9 for h in HANDS}
+    fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
     it: Iterator = iter(frames)
     if progress is True:
         from tqdm import tqdm
@@ -485,7 +519,9 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 c["p3"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["mono"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["dist"].append(np.full(len(FINGERTIP_IDX), np.nan))
-                grips[hand].append(contact.update(hand, None, None, None)[0])
+                held = contact.update(hand, None, None, None)[0]
+                grips[hand].append(held and contact.grasping(hand))
+                touches[hand].append(held)
                 continue
             c["kp"].append(d.keypoints.copy())
             c["conf"].append(d.confidence.copy())
@@ -494,8 +530,16 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             c["p3"].append(lifted[hand])
             seen3 = np.isfinite(lifted[hand]).all(axis=1)
             c["mono"].append(_mono_points(rig, det_backend, d, cfg))
-            # contact, causally: this frame's markers plus those carried from the recent past
-            now = _fill_last(c["p3"], window, last_seen[hand])
+            # the glove model fitted to this frame's markers completes the hidden ones; without a
+            # fit, contact uses the markers carried from the recent past
+            prior = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
+            fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit) if fits_wanted else None
+            fits[hand][f] = fit
+            if fit is not None:
+                last_fit[hand], last_fit_frame[hand] = fit, f
+                now = np.where((seen3 & fit.used)[:, None], lifted[hand], fit.markers)
+            else:
+                now = _fill_last(c["p3"], window, last_seen[hand])
             last_seen[hand][seen3] = f
             tips = now[list(FINGERTIP_IDX)]
             stereo = None
@@ -508,8 +552,13 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                                      rig.project(tips[tip_known & ~tip_seen], "left")])
                 pts = object_points_near_hand(rig, left, right, uv, tips[tip_known], all_uv, all_r, cfg.contact)
                 stereo = fingertip_distances(tips, pts, cfg.contact.kth_point)
-            closed, dist = contact.update(hand, lifted[hand], tips, stereo)
-            grips[hand].append(closed)
+            # with a model fit, contact judges the fingers' closing and carries the object by the whole
+            # fitted hand, not by whichever markers happen to be in view from frame to frame
+            closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo)
+            # closed = a grasp: the fingers touched an object and closed on it. A touch alone (pressing
+            # a cabinet down, pushing a drawer shut) leaves the hand open, as a gripper would be.
+            grips[hand].append(closed and contact.grasping(hand))
+            touches[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
             progress(f + 1, n_frames)
@@ -533,14 +582,21 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
         tr.keypoints_3d = np.array(c["p3"], float)
         tr.contact_distance = np.array(c["dist"], float)
         filled, tr.keypoints_filled = fill_markers(tr.keypoints_3d, window)
-        center, R = _center_rotation(filled)
         mono, _ = fill_markers(np.array(c["mono"], float), window)
+        if fits_wanted:
+            filled = _complete_with_model(tr.keypoints_3d, filled, fits[hand], hand, cfg.hand_fit)
+            tr.keypoints_filled = np.isfinite(filled).all(axis=2) & ~np.isfinite(tr.keypoints_3d).all(axis=2)
+            # the monocular markers all sit at one estimated depth: the same model completes them,
+            # with a tolerance for that flatness, so both estimates see the same hand model
+            mono = _complete_with_model(np.array(c["mono"], float), mono, {}, hand, MONO_FIT)
+        center, R = _center_rotation(filled)
         center_mono, _ = _center_rotation(mono)
         tr.center_3d, f_c = interpolate_gaps(center, max_gap)
         tr.rotation, f_r = interpolate_gaps(R, max_gap, rotations=True)
         tr.center_mono_3d, _ = interpolate_gaps(center_mono, max_gap)
         tr.interpolated = f_c | f_r
         tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
+        tr.touching = remove_short_runs(np.array(touches[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
         hands[hand] = tr
         all_drop += dropouts(tr.tracked, hand)
     return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), det_backend.name)

@@ -1,0 +1,203 @@
+"""Fit the glove's articulated marker model to the markers stereo could lift in one frame.
+
+A hand hides some of its own markers most of the time (seen from the camera, the ring tip is often
+behind the index or the middle finger, the pinky behind the palm). The glove's marker layout is a
+known function of the hand's pose (rotation, position) and its articulation (demo.glove.HandShape:
+reach, spread, finger angle), so three or more lifted markers determine the whole hand: a robust
+least-squares fit over the 9 parameters recovers the hidden markers, the centre (the layout's
+origin is the mean of the fingertips) and the orientation, the way a mocap system fits its marker
+model. The articulation is bounded to what a hand can do and pulled weakly toward the previous
+frame's, which keeps a three-marker fit well posed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..demo import glove
+
+# Articulation bounds: (reach m, spread m, finger angle rad); the renderer's shapes lie inside.
+SHAPE_LO = np.array([0.015, 0.028, np.radians(35.0)])
+SHAPE_HI = np.array([0.08, 0.065, np.radians(65.0)])
+_STEP = 1e-7
+SHAPE_SCALE = np.array([0.01, 0.01, np.radians(8.0)])   # prior stiffness: one unit of residual per this much change
+
+
+@dataclass(frozen=True)
+class HandFitConfig:
+    min_markers: int = 3
+    loss_scale_m: float = 0.003      # soft-L1 knee: residuals beyond it count linearly
+    prior_weight_m: float = 0.002    # articulation prior, in metres of residual per SHAPE_SCALE
+    max_rms_m: float = 0.006         # a fit whose inlier residual is worse is rejected
+    outlier_m: float = 0.012         # a marker this far from the fitted model is dropped and the fit redone
+    max_iterations: int = 25
+    max_outliers: int = 2            # wrong stereo matches dropped at most, keeping >= min_markers
+
+
+@dataclass(frozen=True)
+class HandFit:
+    rotation: np.ndarray     # (3, 3) hand (TCP-equivalent) frame in world
+    position: np.ndarray     # (3,) its origin: the mean of the fingertips
+    shape: np.ndarray        # (3,) reach, spread, finger angle (rad)
+    markers: np.ndarray      # (6, 3) the model's markers in world, glove.MARKERS order
+    used: np.ndarray         # (6,) markers the fit rests on
+    rms_m: float
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.concatenate([Rotation.from_matrix(self.rotation).as_rotvec(), self.position, self.shape])
+
+
+_DEPTH = np.array([glove.TIP_DEPTH[f] for f in glove.FINGERS])
+_SIN_B = np.sin(np.radians(glove.THUMB_PINKY_ANGLE_DEG))
+
+
+def layout(shape: np.ndarray, hand: str) -> np.ndarray:
+    """glove.marker_layout with the angle in radians, without building a HandShape (the fit calls
+    it hundreds of times a frame; tests check the two agree)."""
+    reach, spread, alpha = (float(v) for v in shape)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    far = reach * (1 + 2 * ca) / 2
+    sign = 1.0 if hand == "R" else -1.0
+    tips = np.array([[-spread * _SIN_B, sign * far, _DEPTH[0]],
+                     [-spread * sa, -sign * reach * ca, _DEPTH[1]],
+                     [0.0, -sign * reach, _DEPTH[2]],
+                     [spread * sa, -sign * reach * ca, _DEPTH[3]],
+                     [spread * _SIN_B, sign * far, _DEPTH[4]]])
+    wrist = (tips[1] + tips[3]) / 2 - np.array([0.0, 0.0, glove.WRIST_TO_TIPS_M])
+    return np.vstack([wrist, tips])
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * (K @ K)
+
+
+def _model(params: np.ndarray, hand: str) -> np.ndarray:
+    return layout(params[6:9], hand) @ _rodrigues(params[:3]).T + params[3:6]
+
+
+def _models(P: np.ndarray, hand: str) -> np.ndarray:
+    """(n, 6, 3) model markers for n parameter vectors at once (the finite-difference Jacobian)."""
+    w, t, (reach, spread, alpha) = P[:, :3], P[:, 3:6], P[:, 6:9].T
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    far = reach * (1 + 2 * ca) / 2
+    sign = 1.0 if hand == "R" else -1.0
+    n = len(P)
+    L = np.zeros((n, 6, 3))
+    L[:, 1] = np.stack([-spread * _SIN_B, sign * far, np.full(n, _DEPTH[0])], axis=1)
+    L[:, 2] = np.stack([-spread * sa, -sign * reach * ca, np.full(n, _DEPTH[1])], axis=1)
+    L[:, 3] = np.stack([np.zeros(n), -sign * reach, np.full(n, _DEPTH[2])], axis=1)
+    L[:, 4] = np.stack([spread * sa, -sign * reach * ca, np.full(n, _DEPTH[3])], axis=1)
+    L[:, 5] = np.stack([spread * _SIN_B, sign * far, np.full(n, _DEPTH[4])], axis=1)
+    L[:, 0] = (L[:, 2] + L[:, 4]) / 2
+    L[:, 0, 2] -= glove.WRIST_TO_TIPS_M
+    th = np.linalg.norm(w, axis=1)
+    k = w / np.maximum(th, 1e-12)[:, None]
+    K = np.zeros((n, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    R = np.eye(3) + np.sin(th)[:, None, None] * K + (1 - np.cos(th))[:, None, None] * (K @ K)
+    return np.einsum("nij,nmj->nmi", R, L) + t[:, None, :]
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cd - cs @ R.T
+
+
+def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.ndarray | None) -> list[np.ndarray]:
+    guesses = [] if prior is None else [prior]
+    for shape in (glove.OPEN, glove.CLOSED_EMPTY):
+        s = np.array([shape.reach, shape.spread, np.radians(shape.alpha_deg)])
+        R, t = _kabsch(layout(s, hand)[used], points[used])
+        guesses.append(np.concatenate([Rotation.from_matrix(R).as_rotvec(), t, s]))
+    return guesses
+
+
+def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_shape: np.ndarray,
+           cfg: HandFitConfig) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt with Huber weights (IRLS) and the articulation projected into its bounds;
+    returns (parameters, robust cost). A few dozen 9x9 solves: far cheaper than a generic solver."""
+    x = x0.copy()
+    target = pts[used].ravel()
+    prior_w = cfg.prior_weight_m / SHAPE_SCALE
+    lam = 1e-3
+
+    def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
+        r = _model(p, hand)[used].ravel() - target
+        per_marker = np.linalg.norm(r.reshape(-1, 3), axis=1)
+        k = cfg.loss_scale_m
+        huber = np.where(per_marker <= k, 0.5 * per_marker ** 2, k * (per_marker - 0.5 * k))
+        pr = prior_w * (p[6:9] - ref_shape)
+        return float(huber.sum() + 0.5 * pr @ pr), r
+
+    cost, r = cost_of(x)
+    for _ in range(cfg.max_iterations):
+        step = _STEP * np.maximum(1.0, np.abs(x))
+        M = _models(np.vstack([x, x + np.diag(step)]), hand)[:, used].reshape(10, -1)
+        J = ((M[1:] - M[0]) / step[:, None]).T                                   # (3m, 9)
+        per_marker = np.linalg.norm(r.reshape(-1, 3), axis=1)
+        w = np.repeat(np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_marker, 1e-12)), 3)
+        H = J.T @ (w[:, None] * J)
+        g = J.T @ (w * r)
+        H[6:, 6:] += np.diag(prior_w ** 2)
+        g[6:] += prior_w ** 2 * (x[6:9] - ref_shape)
+        improved = False
+        for _ in range(6):
+            dx = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            cand = x + dx
+            cand[6:9] = np.clip(cand[6:9], SHAPE_LO, SHAPE_HI)
+            c_cost, c_r = cost_of(cand)
+            if c_cost < cost:
+                x, cost, r, lam, improved = cand, c_cost, c_r, max(lam / 5, 1e-9), True
+                break
+            lam *= 10
+        if not improved or np.abs(dx[3:6]).max() < 1e-6 and np.abs(dx[:3]).max() < 1e-5:
+            break
+    return x, cost
+
+
+def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
+             config: HandFitConfig | None = None) -> HandFit | None:
+    """Fit the glove model to (6, 3) world markers (NaN where not lifted); None when fewer than
+    min_markers are known or no fit explains them. With a prior (the previous frame's fit) the
+    fit starts there and only falls back to generic starts when that fit is poor."""
+    cfg = config or HandFitConfig()
+    pts = np.asarray(points, float)
+    used = np.isfinite(pts).all(axis=1)
+    prior_params = prior.params if prior is not None else None
+    for _ in range(1 + cfg.max_outliers):   # further passes without the marker the last one calls an outlier
+        if used.sum() < cfg.min_markers:
+            return None
+        best = None
+        for x0 in _initial_guesses(pts, used, hand, prior_params):
+            x0 = x0.copy()
+            x0[6:9] = np.clip(x0[6:9], SHAPE_LO, SHAPE_HI)
+            ref_shape = prior.shape if prior is not None else x0[6:9]
+            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg)
+            if best is None or cost < best[1]:
+                best = (x, cost)
+            err = np.linalg.norm(_model(best[0], hand) - np.where(used[:, None], pts, 0.0), axis=1)
+            if prior_params is not None and np.sqrt(np.mean(err[used] ** 2)) <= cfg.max_rms_m:
+                break   # the previous frame's fit was a good start: no need for the generic ones
+        model = _model(best[0], hand)
+        err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
+        if (used & (err > cfg.outlier_m)).any() and used.sum() - 1 >= cfg.min_markers:
+            used = used & ~(err == err[used].max())
+            continue
+        break
+    rms = float(np.sqrt(np.mean(err[used] ** 2)))
+    if rms > cfg.max_rms_m:
+        return None
+    x = best[0]
+    return HandFit(_rodrigues(x[:3]), x[3:6].copy(), x[6:9].copy(), model, used.copy(), rms)
