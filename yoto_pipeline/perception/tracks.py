@@ -60,6 +60,7 @@ class TrackingConfig:
     hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
     sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
     fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
+    clenched_reach_m: float = 0.03                    # fitted reach at most this: the fingers are clenched
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -557,7 +558,12 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo)
             # closed = a grasp: the fingers touched an object and closed on it. A touch alone (pressing
             # a cabinet down, pushing a drawer shut) leaves the hand open, as a gripper would be.
-            grips[hand].append(closed and contact.grasping(hand))
+            # A hand that comes to the object with its fingers already clenched (squeezing a basket
+            # between two fists, pressing with closed fingertips) is closed as well: contact and the
+            # fitted hand's articulation together, never the shape alone.
+            recent = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
+            clenched = recent is not None and recent.shape[0] <= cfg.clenched_reach_m
+            grips[hand].append(closed and (contact.grasping(hand) or clenched))
             touches[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
