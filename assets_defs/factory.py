@@ -9,7 +9,6 @@ Asset bodies are thin: load the inputs, call one yoto_pipeline function, turn it
 metadata. The code_version of each asset is the library's version of that stage plus the hash of
 the spec sections it reads (yoto_pipeline.artifacts.stage_code_version).
 """
-import base64
 import logging
 import os
 import re
@@ -25,7 +24,9 @@ from yoto_pipeline.artifacts import (ArtifactError, read_task_spec, stage_code_v
 from yoto_pipeline.spec import LoadedTask, SpecError, SpecIssue, discover_task_files, load_task
 from yoto_pipeline.spec.yaml_lines import load_yaml_with_lines
 
+from .metadata import code_references, line_of as _line_of, md_png, md_table
 from .resources import RunsResource
+from .video_assets import video_assets, video_checks
 
 TASK_SPECS_ENV = "YOTO_TASK_SPECS"
 GIT_URL_ENV = "YOTO_GIT_URL"
@@ -62,13 +63,6 @@ class TaskFolder:
     invalid: tuple[InvalidSpec, ...]
 
 
-def _line_of(file: Path, *path: str) -> int | None:
-    try:
-        return load_yaml_with_lines(file)[1].get(tuple(path))
-    except SpecError:
-        return None
-
-
 def load_task_folder(folder: str | os.PathLike | None = None) -> TaskFolder:
     """Load every task file; a file that fails is recorded with its issues instead of raising."""
     root = task_specs_dir(folder)
@@ -97,34 +91,6 @@ def load_task_folder(folder: str | os.PathLike | None = None) -> TaskFolder:
         else:
             tasks[task.name] = task
     return TaskFolder(root, tuple(tasks.values()), tuple(invalid))
-
-
-# --------------------------------------------------------------------------- metadata helpers (generic)
-
-def _md_escape(value: Any) -> str:
-    return str(value).replace("|", "\\|").replace("\n", " ")
-
-
-def md_table(rows: list[dict[str, Any]]) -> str:
-    if not rows:
-        return "_(none)_"
-    cols = list(rows[0])
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_md_escape(r.get(c, "")) for c in cols) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def md_png(png: bytes, alt: str) -> str:
-    return f"![{alt}](data:image/png;base64,{base64.b64encode(png).decode('ascii')})"
-
-
-def code_references(*refs: tuple[Path, int | None, str]) -> dict[str, dg.CodeReferencesMetadataValue]:
-    """Code references metadata (shown as links on the asset page) to lines of the spec files."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", dg.BetaWarning)  # code references are beta in Dagster 1.13
-        return {"dagster/code_references": dg.CodeReferencesMetadataValue(code_references=[
-            dg.LocalFileCodeReference(file_path=str(path), line_number=line, label=label)
-            for path, line, label in refs])}
 
 
 def _issues_table(issues: Iterable[SpecIssue]) -> str:
@@ -228,7 +194,11 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
 
 def task_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
-    return [task_spec_asset(task), workcell_asset(task)]
+    return [task_spec_asset(task), workcell_asset(task), *video_assets(task)]
+
+
+def task_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
+    return video_checks(task)
 
 
 # --------------------------------------------------------------------------- files that do not load
@@ -269,8 +239,10 @@ def invalid_spec_asset(bad: InvalidSpec, asset_name: str) -> dg.AssetsDefinition
 def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions:
     loaded = load_task_folder(folder)
     assets: list[dg.AssetsDefinition] = []
+    checks: list[dg.AssetChecksDefinition] = []
     for task in loaded.tasks:
         assets += task_assets(task)
+        checks += task_checks(task)
     taken: set[str] = set()
     for bad in loaded.invalid:
         log.warning("task spec not loaded:\n%s", bad.message)
@@ -291,4 +263,4 @@ def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions
     if loaded.invalid:
         metadata["invalid_task_specs"] = dg.MetadataValue.md(
             _issues_table(i for bad in loaded.invalid for i in bad.issues))
-    return dg.Definitions(assets=assets, jobs=jobs, resources={"runs": RunsResource()}, metadata=metadata)
+    return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, resources={"runs": RunsResource()}, metadata=metadata)

@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{', '.join(k.to_user_string() for k in keys)}) on DAGSTER_HOME={home}", flush=True)
     start = time.perf_counter()
     with dg.DagsterInstance.get() as instance:
-        result = dg.materialize(list(defs.assets), resources=defs.resources, instance=instance,
+        result = dg.materialize([*defs.assets, *(defs.asset_checks or [])], resources=defs.resources, instance=instance,
                                 selection=dg.AssetSelection.groups(args.task), raise_on_error=False,
                                 tags={"yoto/entry": "make demo"},
                                 run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}})

@@ -73,9 +73,15 @@ def test_fixture_group_keys_deps_versions_and_code_references(tmp_path, monkeypa
     dg.Definitions.validate_loadable(defs)
     specs = _specs(defs)
     ts, wc = dg.AssetKey(["pick_box", "task_spec"]), dg.AssetKey(["pick_box", "workcell"])
-    assert set(specs) == {ts, wc}
-    assert {specs[ts].group_name, specs[wc].group_name} == {"pick_box"}
+    rv, ht, kf = (dg.AssetKey(["pick_box", a]) for a in ("raw_video", "hand_tracks", "keyframes"))
+    assert set(specs) == {ts, wc, rv, ht, kf}
+    assert {specs[k].group_name for k in specs} == {"pick_box"}
     assert [d.asset_key for d in specs[wc].deps] == [ts]
+    assert [d.asset_key for d in specs[rv].deps] == [ts]
+    assert [d.asset_key for d in specs[ht].deps] == [rv]
+    assert [d.asset_key for d in specs[kf].deps] == [ht]
+    checks = {k for c in defs.asset_checks for k in c.check_keys}
+    assert dg.AssetCheckKey(kf, "count_and_mask_match_yaml") in checks
     assert specs[ts].code_version.startswith("0.1.0.task_spec")
     assert specs[wc].code_version.startswith("0.1.0.workcell")
     yaml_refs = [r for r in _code_refs(specs[wc]) if r.file_path == str(folder / "pick_box.yaml")]
@@ -145,7 +151,7 @@ def test_materialize_pick_box_group(tmp_path, monkeypatch):
     defs = build_definitions(folder)
     with dg.DagsterInstance.get() as instance:
         result = dg.materialize(list(defs.assets), resources=defs.resources, instance=instance,
-                                selection=dg.AssetSelection.groups("pick_box"))
+                                selection=[dg.AssetKey(["pick_box", "task_spec"]), dg.AssetKey(["pick_box", "workcell"])])
         assert result.success
         ts_event = instance.get_latest_materialization_event(dg.AssetKey(["pick_box", "task_spec"]))
         wc_event = instance.get_latest_materialization_event(dg.AssetKey(["pick_box", "workcell"]))
@@ -215,3 +221,24 @@ def test_runs_root_and_atomic_writes(tmp_path, monkeypatch):
         artifacts.atomic_write_png(layout.path("asset", "y.png"), b"GIF89a")
     png = artifacts.atomic_write_png(layout.path("asset", "y.png"), np.zeros((4, 6, 3), np.uint8))
     assert cv2.imread(str(png)).shape == (4, 6, 3)
+
+
+@pytest.mark.slow
+def test_materialize_video_stages_through_keyframes(tmp_path, monkeypatch):
+    """raw_video (synthetic render) -> hand_tracks -> keyframes with its blocking check, for pick_box."""
+    folder = _specs_folder(tmp_path)
+    monkeypatch.setenv("YOTO_RUNS", str(tmp_path / "runs"))
+    defs = build_definitions(folder)
+    result = dg.materialize([*defs.assets, *defs.asset_checks], resources=defs.resources,
+                            instance=dg.DagsterInstance.ephemeral(), selection=dg.AssetSelection.groups("pick_box"))
+    assert result.success
+    task_dir = tmp_path / "runs" / "pick_box"
+    for rel in ("raw_video/left.mp4", "raw_video/right.mp4", "raw_video/calibration.json",
+                "hand_tracks/hand_tracks.zarr", "hand_tracks/objects.npz", "keyframes/keyframes.json",
+                "keyframes/keyframes_fig5.png", "keyframes/check.json"):
+        assert (task_dir / rel).exists(), rel
+    evals = [e.asset_check_evaluation for e in result.all_events if e.event_type_value == "ASSET_CHECK_EVALUATION"]
+    assert [(ev.check_name, ev.passed) for ev in evals] == [("count_and_mask_match_yaml", True)], evals
+    meta = result.asset_materializations_for_node("pick_box__keyframes")[0].metadata
+    assert meta["count"].value == 6
+    assert meta["figure"].value.startswith("![pick_box: Fig. 5](data:image/png;base64,")

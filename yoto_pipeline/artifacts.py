@@ -33,10 +33,15 @@ SPEC_SCHEMA = "yoto.task_spec/1"
 
 # Version of each stage's library code; part of the stage's code_version together with the hash
 # of exactly the spec sections it reads (STAGE_SECTIONS; None = the whole spec and workcell).
-STAGE_VERSIONS: dict[str, str] = {"task_spec": "1", "workcell": "1"}
+STAGE_VERSIONS: dict[str, str] = {"task_spec": "1", "workcell": "1", "raw_video": "1", "hand_tracks": "1",
+                                   "keyframes": "1"}
+_DEMO_SECTIONS = ("workcell", "objects", "placement", "teaching", "demonstration")
 STAGE_SECTIONS: dict[str, tuple[str, ...] | None] = {
     "task_spec": None,
     "workcell": ("workcell", "objects", "placement"),
+    "raw_video": _DEMO_SECTIONS,
+    "hand_tracks": _DEMO_SECTIONS,
+    "keyframes": _DEMO_SECTIONS + ("synchronous", "substeps", "keyframes"),
 }
 
 

@@ -1,0 +1,46 @@
+"""Generic metadata helpers for asset definitions (markdown tables, inline PNGs, code references)."""
+import base64
+import warnings
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+
+from yoto_pipeline.spec import SpecError
+from yoto_pipeline.spec.yaml_lines import load_yaml_with_lines
+
+
+def line_of(file: Path, *path: str) -> int | None:
+    try:
+        return load_yaml_with_lines(file)[1].get(tuple(path))
+    except SpecError:
+        return None
+
+
+
+def _md_escape(value: Any) -> str:
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def md_table(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return "_(none)_"
+    cols = list(rows[0])
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_md_escape(r.get(c, "")) for c in cols) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def md_png(png: bytes, alt: str) -> str:
+    return f"![{alt}](data:image/png;base64,{base64.b64encode(png).decode('ascii')})"
+
+
+def code_references(*refs: tuple[Path, int | None, str]) -> dict[str, dg.CodeReferencesMetadataValue]:
+    """Code references metadata (shown as links on the asset page) to lines of the spec files."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", dg.BetaWarning)  # code references are beta in Dagster 1.13
+        return {"dagster/code_references": dg.CodeReferencesMetadataValue(code_references=[
+            dg.LocalFileCodeReference(file_path=str(path), line_number=line, label=label)
+            for path, line, label in refs])}
+
+
