@@ -194,7 +194,9 @@ def test_groundtruth_markers_match_the_decoded_pixels(pick_clip):
     assert checked > 60 and hidden > 10
     assert good / checked > 0.95, (good, checked)
     assert good_right / checked > 0.8, (good_right, checked)
-    assert hidden_ok / hidden > 0.9, (hidden_ok, hidden)      # markers GT calls hidden mostly are
+    # markers GT calls hidden (their centre ray is blocked) mostly are; a marker standing out past
+    # its fingertip may still show a rim
+    assert hidden_ok / hidden > 0.8, (hidden_ok, hidden)
 
 
 def test_marker_colour_drift_after_mp4(pick_clip, pick_task):

@@ -35,7 +35,7 @@ FPS = 20.0
 # Marker centres in the hand (TCP-equivalent) frame: the glove's own layout (glove.marker_layout) for
 # a half-open hand, so that the fingertip mean is the origin and Alg.1 @ HAND_TO_TCP is exactly the
 # hand frame; the fingers here are plain capsules from the palm to each marker.
-SHAPE = glove.HandShape(reach=0.065, spread=0.06, alpha_deg=60.0)
+SHAPE = glove.OPEN  # an open hand: touching with it is a press, not a grasp
 LOCAL = {h: glove.marker_layout(SHAPE, h) for h in ("L", "R")}
 HIDDEN = (0.0, 0.0, -5.0)
 

@@ -106,7 +106,9 @@ class HandShape:
                          self.alpha_deg + s * (other.alpha_deg - self.alpha_deg))
 
 
-OPEN = HandShape(reach=0.05, spread=0.06, alpha_deg=45.0)
+# An open hand spreads clearly wider than any grasp (grasp_shape reaches at most 0.075 m), so
+# opening and closing show in the fitted articulation.
+OPEN = HandShape(reach=0.085, spread=0.065, alpha_deg=40.0)
 CLOSED_EMPTY = HandShape(reach=0.02, spread=0.032, alpha_deg=50.0)
 
 

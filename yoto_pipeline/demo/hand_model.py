@@ -53,7 +53,8 @@ FOREARM = (0.05, 0.22, 0.022)      # starts this far from the wrist (m), length 
 ELBOWS = {"L": (-0.50, 0.28, 0.12), "R": (-0.50, -0.28, 0.12)}   # world (m): near the table edge
 FOREARM_MIN_BACK = 0.15           # the forearm's direction has at least this much -approach
 NECK_RADIUS_M = 0.006            # thinner than the wrist marker, which it must not hide
-MARKER_STANDOFF_M = 0.016        # fingertip marker centre ahead of the finger's end
+MARKER_STANDOFF_M = 0.016
+TABLE_CLEARANCE_M = glove.MARKER_RADIUS_M + 0.004   # a marker centre at least this far above the table        # fingertip marker centre ahead of the finger's end
 PROBE_PREFIX = "probe"
 MARKER_RGB_SCALE = 0.6   # lights sum to ~1.6 at most: 0.6 keeps every channel below 255
 
@@ -114,6 +115,24 @@ def forearm_direction(T_world_tcp: np.ndarray | None, hand: str, wrist_local: np
                 d = np.cross(c, [1.0, 0.0, 0.0])
             d /= np.linalg.norm(d)
     return d
+
+
+def table_clear_shape(shape: HandShape, hand: str, T_world_tcp: np.ndarray, table_z: float = 0.0) -> HandShape:
+    """The shape itself if every marker stays TABLE_CLEARANCE_M above the table, else the widest
+    shape between it and CLOSED_EMPTY that does (bisection on the blend)."""
+    R, p = T_world_tcp[:3, :3], T_world_tcp[:3, 3]
+
+    def clear(s: HandShape) -> bool:
+        z = (glove.marker_layout(s, hand) @ R.T + p)[:, 2]
+        return bool(z.min() >= table_z + TABLE_CLEARANCE_M)
+
+    if clear(shape) or not clear(CLOSED_EMPTY):
+        return shape
+    lo, hi = 0.0, 1.0   # blend toward CLOSED_EMPTY: hi clears, lo does not
+    for _ in range(12):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if clear(shape.lerp(CLOSED_EMPTY, mid)) else (mid, hi)
+    return shape.lerp(CLOSED_EMPTY, hi)
 
 
 def hand_points(shape: HandShape, hand: str, T_world_tcp: np.ndarray | None = None,
@@ -272,7 +291,10 @@ class HandGeometry:
 
     def set_shape(self, shape: HandShape, opening: float, T_world_tcp: np.ndarray | None = None) -> HandPoints:
         """Pose every geom for a hand shape; opening (m) is the probe's jaw opening (robot fingers);
-        T_world_tcp, the hand's pose, aims the forearm at the teacher's elbow."""
+        T_world_tcp, the hand's pose, aims the forearm at the teacher's elbow and keeps the fingers
+        above the table (an open hand near the table opens only as far as the table lets it)."""
+        if T_world_tcp is not None:
+            shape = table_clear_shape(shape, self.hand, T_world_tcp)
         pts = hand_points(shape, self.hand, T_world_tcp, self.camera)
         m = self.model
         m.geom_pos[self.ids["palm"][0]] = pts.palm_center

@@ -41,6 +41,11 @@ class ContactConfig:
     kth_model: int = 3
     grip_close_m: float = 0.006      # fingers closing this much on a touched object: it is carried
     release_spread_m: float = 0.012  # a carrying hand whose fingertips spread this much has let go
+    enclose_fraction: float = 0.8    # grasp volume (fitted hand frame): between the fingers' and the thumb's
+    enclose_min_half_width_m: float = 0.03  # jaw coordinates (this fraction of each), this wide across,
+    enclose_depth_m: float = 0.04    # from this far behind the fingertips' plane
+    enclose_front_m: float = 0.004   # to this far in front of it
+    enclose_min_points: int = 12     # object points in that volume: the object is held, not pressed
     stereo_gate_m: float = 0.06      # with observed objects, stereo evidence counts this near one only
     min_fingertips: int = 1          # touching fingertips needed for "closed"
     kth_point: int = 10              # robust nearest distance: the k-th nearest object point
@@ -224,6 +229,8 @@ class ContactTracker:
         self._least: dict[str, np.ndarray] = {}          # hand -> least pairwise tip distances since grasp
         self._onset: dict[str, tuple] = {}               # hand -> (pairwise tip, tip-object distances) at contact
         self._pending: dict[str, str] = {}               # hand -> object touched, carried once closed on
+        self._since: dict[str, int] = {}                 # hand -> update count when it took hold
+        self._clock = 0
 
     def is_closed(self, hand: str) -> bool:
         return self.closed.get(hand, False)
@@ -246,6 +253,8 @@ class ContactTracker:
     def _carry(self, hand: str, measured: np.ndarray) -> None:
         obj = self.attached.get(hand)
         last = self._last.get(hand)
+        if any(h != hand and o == obj and self._since[h] < self._since[hand] for h, o in self.attached.items()):
+            return  # another hand took hold of it first and carries it
         if obj is None or last is None or obj not in self.clouds:
             return
         common = np.isfinite(last).all(axis=1) & np.isfinite(measured).all(axis=1)
@@ -282,13 +291,34 @@ class ContactTracker:
         self._least[hand] = np.fmin(least, pair)
         return bool(ok.sum() >= 1 and np.mean(grown[ok]) >= self.config.release_spread_m)
 
+    def enclosed(self, hand_frame: tuple[np.ndarray, np.ndarray, np.ndarray] | None, hand: str) -> bool | None:
+        """Whether an observed object lies between the fitted hand's fingers and thumb (a grasp),
+        rather than in front of the fingertips (a press or a push). hand_frame: (rotation,
+        origin, articulation (reach, spread, angle)) of the glove fit; None: unknown."""
+        if hand_frame is None or not self.clouds:
+            return None
+        R, t, (reach, spread, alpha) = hand_frame
+        c = self.config
+        sign = 1.0 if hand == "R" else -1.0
+        far = reach * (1 + 2 * np.cos(alpha)) / 2
+        for cloud in self.clouds.values():
+            local = (cloud - t) @ R
+            jaw = sign * local[:, 1]
+            inside = ((np.abs(local[:, 0]) <= max(spread, c.enclose_min_half_width_m))
+                      & (jaw >= -reach * c.enclose_fraction) & (jaw <= far * c.enclose_fraction)
+                      & (local[:, 2] >= -c.enclose_depth_m) & (local[:, 2] <= c.enclose_front_m))
+            if int(inside.sum()) >= c.enclose_min_points:
+                return True
+        return False
+
     def update(self, hand: str, measured: np.ndarray | None, tips: np.ndarray | None,
-               stereo: np.ndarray | None) -> tuple[bool, np.ndarray]:
+               stereo: np.ndarray | None, enclosed: bool | None = None) -> tuple[bool, np.ndarray]:
         """One frame of one hand. measured: (6, 3) markers lifted this frame (NaN where not), None
         when the hand is not seen (the state is held); tips: (5, 3) fingertips to test (measured or
         filled); stereo: (5,) stereo distances, None where not measured. Returns (closed, the
         fingertips' distances: the smaller of the stereo and the object-cloud one)."""
         c = self.config
+        self._clock += 1
         if measured is None or tips is None or not np.isfinite(tips).any():
             return self.is_closed(hand), np.full(5, np.nan)
         self._carry(hand, measured)
@@ -305,14 +335,18 @@ class ContactTracker:
         elif closed:
             closed = int(np.sum((st <= c.touch_off_m) | (md <= c.touch_off_model_m))) >= c.min_fingertips
             pending = self._pending.get(hand)
-            if closed and pending is not None and self._closed_on(hand, measured, md):
+            grasped = self._closed_on(hand, measured, md) if enclosed is None else enclosed
+            if closed and pending is not None and grasped:
                 self.attached[hand] = pending  # the fingers closed on it: carried from now on
+                self._since[hand] = self._clock
                 self._least[hand] = self._pairs(measured)
         else:
             closed = int(np.sum((st <= c.touch_on_m) | (md <= c.touch_on_model_m))) >= c.min_fingertips
             if closed:
                 self._onset[hand] = (self._pairs(measured), md.copy())
-                if nearest is not None and np.min(md) <= c.touch_off_model_m and nearest not in self.attached.values():
+                # both hands may hold one object (a basket between them, a bottle and its cap): the
+                # second grasps it too, the first one alone carries its cloud (_carry)
+                if nearest is not None and np.min(md) <= c.touch_off_model_m:
                     self._pending[hand] = nearest
         if not closed:
             for store in (self.attached, self._least, self._onset, self._pending):

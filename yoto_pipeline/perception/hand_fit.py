@@ -20,7 +20,7 @@ from ..demo import glove
 
 # Articulation bounds: (reach m, spread m, finger angle rad); the renderer's shapes lie inside.
 SHAPE_LO = np.array([0.015, 0.028, np.radians(35.0)])
-SHAPE_HI = np.array([0.08, 0.065, np.radians(65.0)])
+SHAPE_HI = np.array([0.095, 0.07, np.radians(65.0)])
 _STEP = 1e-7
 SHAPE_SCALE = np.array([0.01, 0.01, np.radians(8.0)])   # prior stiffness: one unit of residual per this much change
 
@@ -124,30 +124,58 @@ def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.
     return guesses
 
 
+@dataclass(frozen=True)
+class Rays:
+    """Markers seen in the left image but not lifted: their normalized, undistorted left-camera
+    coordinates (u, v) = (x/z, y/z), (6, 2) NaN where not seen, and the world -> left-camera
+    transform. Each adds two equations (x - u z, y - v z: lateral metres at the marker's depth)."""
+    uv: np.ndarray
+    R_cam_world: np.ndarray
+    t_cam_world: np.ndarray
+
+
+def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: Rays | None, ray_used: np.ndarray) -> np.ndarray:
+    """(n, k) residuals of n model marker sets (n, 6, 3): 3D differences of the lifted markers, then
+    the ray equations of the seen-only ones."""
+    r = (M[:, used] - pts[used]).reshape(len(M), -1)
+    if rays is None or not ray_used.any():
+        return r
+    Xc = M[:, ray_used] @ rays.R_cam_world.T + rays.t_cam_world
+    uv = rays.uv[ray_used]
+    ray_r = Xc[..., :2] - uv * Xc[..., 2:3]
+    return np.concatenate([r, ray_r.reshape(len(M), -1)], axis=1)
+
+
 def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_shape: np.ndarray,
-           cfg: HandFitConfig) -> tuple[np.ndarray, float]:
+           cfg: HandFitConfig, rays: Rays | None = None, ray_used: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with Huber weights (IRLS) and the articulation projected into its bounds;
     returns (parameters, robust cost). A few dozen 9x9 solves: far cheaper than a generic solver."""
     x = x0.copy()
-    target = pts[used].ravel()
+    ray_used = np.zeros(len(pts), bool) if ray_used is None else ray_used
+    n_3d = int(used.sum())
+    groups = np.concatenate([np.repeat(np.arange(n_3d), 3),
+                             n_3d + np.repeat(np.arange(int(ray_used.sum())), 2)])
+    n_groups = n_3d + int(ray_used.sum())
     prior_w = cfg.prior_weight_m / SHAPE_SCALE
     lam = 1e-3
 
+    def per_group(r: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.bincount(groups, weights=r ** 2, minlength=n_groups))
+
     def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
-        r = _model(p, hand)[used].ravel() - target
-        per_marker = np.linalg.norm(r.reshape(-1, 3), axis=1)
+        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used)[0]
+        g = per_group(r)
         k = cfg.loss_scale_m
-        huber = np.where(per_marker <= k, 0.5 * per_marker ** 2, k * (per_marker - 0.5 * k))
+        huber = np.where(g <= k, 0.5 * g ** 2, k * (g - 0.5 * k))
         pr = prior_w * (p[6:9] - ref_shape)
         return float(huber.sum() + 0.5 * pr @ pr), r
 
     cost, r = cost_of(x)
     for _ in range(cfg.max_iterations):
         step = _STEP * np.maximum(1.0, np.abs(x))
-        M = _models(np.vstack([x, x + np.diag(step)]), hand)[:, used].reshape(10, -1)
-        J = ((M[1:] - M[0]) / step[:, None]).T                                   # (3m, 9)
-        per_marker = np.linalg.norm(r.reshape(-1, 3), axis=1)
-        w = np.repeat(np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_marker, 1e-12)), 3)
+        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used)
+        J = ((R[1:] - R[0]) / step[:, None]).T                                   # (k, 9)
+        w = np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_group(r), 1e-12))[groups]
         H = J.T @ (w[:, None] * J)
         g = J.T @ (w * r)
         H[6:, 6:] += np.diag(prior_w ** 2)
@@ -167,14 +195,25 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
     return x, cost
 
 
+def _ray_errors(model: np.ndarray, rays: Rays | None, ray_used: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(model))
+    if rays is not None and ray_used.any():
+        Xc = model[ray_used] @ rays.R_cam_world.T + rays.t_cam_world
+        out[ray_used] = np.linalg.norm(Xc[:, :2] - rays.uv[ray_used] * Xc[:, 2:3], axis=1)
+    return out
+
+
 def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
-             config: HandFitConfig | None = None) -> HandFit | None:
-    """Fit the glove model to (6, 3) world markers (NaN where not lifted); None when fewer than
-    min_markers are known or no fit explains them. With a prior (the previous frame's fit) the
-    fit starts there and only falls back to generic starts when that fit is poor."""
+             config: HandFitConfig | None = None, rays: Rays | None = None) -> HandFit | None:
+    """Fit the glove model to (6, 3) world markers (NaN where not lifted) and, optionally, the rays
+    of markers seen in the left image only; None when fewer than min_markers are lifted or no fit
+    explains them. With a prior (the previous frame's fit) the fit starts there and only falls
+    back to generic starts when that fit is poor."""
     cfg = config or HandFitConfig()
     pts = np.asarray(points, float)
     used = np.isfinite(pts).all(axis=1)
+    ray_used = (np.zeros(len(pts), bool) if rays is None
+                else np.isfinite(rays.uv).all(axis=1) & ~used)
     prior_params = prior.params if prior is not None else None
     for _ in range(1 + cfg.max_outliers):   # further passes without the marker the last one calls an outlier
         if used.sum() < cfg.min_markers:
@@ -184,7 +223,7 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
             x0 = x0.copy()
             x0[6:9] = np.clip(x0[6:9], SHAPE_LO, SHAPE_HI)
             ref_shape = prior.shape if prior is not None else x0[6:9]
-            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg)
+            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg, rays, ray_used)
             if best is None or cost < best[1]:
                 best = (x, cost)
             err = np.linalg.norm(_model(best[0], hand) - np.where(used[:, None], pts, 0.0), axis=1)
@@ -192,6 +231,10 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
                 break   # the previous frame's fit was a good start: no need for the generic ones
         model = _model(best[0], hand)
         err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
+        ray_err = _ray_errors(model, rays, ray_used)
+        if (ray_used & (ray_err > cfg.outlier_m)).any():
+            ray_used = ray_used & ~(ray_err == ray_err[ray_used].max())
+            continue
         if (used & (err > cfg.outlier_m)).any() and used.sum() - 1 >= cfg.min_markers:
             used = used & ~(err == err[used].max())
             continue

@@ -35,7 +35,7 @@ from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, 
 from .contact import (ContactConfig, ContactTracker, fingertip_distances, near_objects, object_clouds,
                       object_points_near_hand, remove_short_runs)
 from .errors import PerceptionError
-from .hand_fit import HandFit, HandFitConfig, fit_hand
+from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
 
@@ -60,7 +60,7 @@ class TrackingConfig:
     hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
     sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
     fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
-    clenched_reach_m: float = 0.03                    # fitted reach at most this: the fingers are clenched
+    closed_reach_m: float = 0.072                     # fitted reach at most this: fingers drawn in, not spread open
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -75,7 +75,8 @@ class HandTrack:
     markers of keypoints_3d filled by rigid motion from other frames; center_3d (T, 3) stereo centre
     (mean of the fingertips); center_mono_3d (T, 3) monocular-only centre; rotation (T, 3, 3) TCP-
     equivalent orientation; grip (T,) 1 closed (grasping: touched an object and closed the fingers on
-    it) / 0 open; touching (T,) in contact with an object, grasping or not (a press, a push); contact_distance (T, 5) fingertip to object
+    it) / 0 open; touching (T,) in contact with an object, grasping or not (a press, a push); articulation (T, 3) the
+    fitted glove model's reach (m), spread (m) and finger angle (rad), NaN where not fitted; contact_distance (T, 5) fingertip to object
     distance (NaN where not measured); interpolated (T,) centre or rotation filled over a short gap.
     """
     keypoints_2d: np.ndarray
@@ -91,6 +92,7 @@ class HandTrack:
     contact_distance: np.ndarray
     interpolated: np.ndarray
     touching: np.ndarray
+    articulation: np.ndarray
 
     @classmethod
     def empty(cls, n: int) -> "HandTrack":
@@ -101,7 +103,7 @@ class HandTrack:
                    center_3d=np.full((n, 3), nan), center_mono_3d=np.full((n, 3), nan),
                    rotation=np.full((n, 3, 3), nan), grip=np.zeros(n, np.int8),
                    contact_distance=np.full((n, len(FINGERTIP_IDX)), nan), interpolated=np.zeros(n, bool),
-                   touching=np.zeros(n, bool))
+                   touching=np.zeros(n, bool), articulation=np.full((n, 3), nan))
 
     @property
     def n_frames(self) -> int:
@@ -471,6 +473,8 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
     last_fit_frame = {h: -10 ** 9 for h in HANDS}
     fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
+    cam_R = rig.R_world_cam.T                          # world -> left camera, for the fit's rays
+    cam_t = -rig.R_world_cam.T @ rig.t_world_cam
     it: Iterator = iter(frames)
     if progress is True:
         from tqdm import tqdm
@@ -534,7 +538,16 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             # the glove model fitted to this frame's markers completes the hidden ones; without a
             # fit, contact uses the markers carried from the recent past
             prior = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
-            fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit) if fits_wanted else None
+            fit = None
+            if fits_wanted:
+                # markers the left view shows but stereo could not lift still constrain the fit
+                rays = None
+                seen_only = d.seen & ~seen3
+                if seen_only.any():
+                    uv = np.full((N_KEYPOINTS, 2), np.nan)
+                    uv[seen_only] = rig.world_to_camera(rig.backproject_left(d.keypoints[seen_only], 1.0))[:, :2]
+                    rays = Rays(uv, cam_R, cam_t)
+                fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit, rays)
             fits[hand][f] = fit
             if fit is not None:
                 last_fit[hand], last_fit_frame[hand] = fit, f
@@ -555,15 +568,16 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 stereo = fingertip_distances(tips, pts, cfg.contact.kth_point)
             # with a model fit, contact judges the fingers' closing and carries the object by the whole
             # fitted hand, not by whichever markers happen to be in view from frame to frame
-            closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo)
+            enclosed = contact.enclosed((fit.rotation, fit.position, fit.shape) if fit is not None else None, hand)
+            closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo, enclosed)
             # closed = a grasp: the fingers touched an object and closed on it. A touch alone (pressing
             # a cabinet down, pushing a drawer shut) leaves the hand open, as a gripper would be.
-            # A hand that comes to the object with its fingers already clenched (squeezing a basket
-            # between two fists, pressing with closed fingertips) is closed as well: contact and the
-            # fitted hand's articulation together, never the shape alone.
+            # The same holds for a hand that touches with its fingers drawn in (around the object, or
+            # clenched: squeezing a basket between two fists); a touching hand spread open is
+            # pressing or pushing. Contact and the fitted articulation together, never the shape alone.
             recent = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
-            clenched = recent is not None and recent.shape[0] <= cfg.clenched_reach_m
-            grips[hand].append(closed and (contact.grasping(hand) or clenched))
+            drawn_in = recent is not None and recent.shape[0] <= cfg.closed_reach_m
+            grips[hand].append(closed and (contact.grasping(hand) or drawn_in))
             touches[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
@@ -602,6 +616,8 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
         tr.center_mono_3d, _ = interpolate_gaps(center_mono, max_gap)
         tr.interpolated = f_c | f_r
         tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
+        tr.articulation = np.array([fits[hand][t].shape if fits[hand].get(t) is not None else np.full(3, np.nan)
+                                    for t in range(T)])
         tr.touching = remove_short_runs(np.array(touches[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
         hands[hand] = tr
         all_drop += dropouts(tr.tracked, hand)
