@@ -7,3 +7,6 @@ telemetry:
 concurrency:
   runs:
     max_concurrent_runs: 1
+# No "join the community" dialog over the UI of a fresh local instance.
+nux:
+  enabled: false
