@@ -15,16 +15,15 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import dagster as dg
 
-from yoto_pipeline.artifacts import (ArtifactError, read_task_spec, stage_code_version, write_task_spec,
-                                     write_workcell)
+from yoto_pipeline.artifacts import stage_code_version, write_task_spec, write_workcell
 from yoto_pipeline.spec import LoadedTask, SpecError, SpecIssue, discover_task_files, load_task
-from yoto_pipeline.spec.yaml_lines import load_yaml_with_lines
 
-from .metadata import code_references, line_of as _line_of, md_png, md_table
+from .common import AUTOMATION, current_spec
+from .metadata import code_references, issues_table, line_of as _line_of, md_png, md_table
 from .resources import RunsResource
 from .video_assets import video_assets, video_checks
 
@@ -93,25 +92,7 @@ def load_task_folder(folder: str | os.PathLike | None = None) -> TaskFolder:
     return TaskFolder(root, tuple(tasks.values()), tuple(invalid))
 
 
-def _issues_table(issues: Iterable[SpecIssue]) -> str:
-    return md_table([{"file": Path(i.file).name, "line": i.line or "", "field": i.path or "(file)",
-                      "problem": i.message} for i in issues])
-
-
 # --------------------------------------------------------------------------- per-task assets
-
-def _reload(task: LoadedTask) -> LoadedTask:
-    """The task file as it is now; fails if it no longer matches what this code location loaded."""
-    try:
-        now = load_task(task.path)
-    except SpecError as exc:
-        raise dg.Failure(description=f"{task.path.name} no longer validates:\n{exc}",
-                         metadata={"errors": dg.MetadataValue.md(_issues_table(exc.issues))}) from None
-    if now.spec_hash != task.spec_hash:
-        raise dg.Failure(description=f"{task.path} changed since the code location loaded it; "
-                                     "reload the code location (Deployment > Reload) and materialize again")
-    return now
-
 
 def task_spec_asset(task: LoadedTask) -> dg.AssetsDefinition:
     name, file = task.name, task.path
@@ -125,10 +106,10 @@ def task_spec_asset(task: LoadedTask) -> dg.AssetsDefinition:
         metadata={"source_file": dg.MetadataValue.path(str(file)),
                   **code_references((file, _line_of(file, "name") or 1, f"task spec {file.name}"),
                                     (task.workcell_path, 1, f"workcell {task.workcell_path.name}"))},
-        kinds={"yaml", "json"},
+        kinds={"yaml", "json"}, automation_condition=AUTOMATION,
     )
     def _task_spec(context: dg.AssetExecutionContext, runs: RunsResource) -> dg.MaterializeResult:
-        result = write_task_spec(_reload(task), runs.layout(name))
+        result = write_task_spec(current_spec(task), runs.layout(name))
         context.log.info(f"wrote {result.path}")
         return dg.MaterializeResult(
             data_version=dg.DataVersion(result.spec_hash),
@@ -151,7 +132,6 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
     @dg.asset(
         key=dg.AssetKey([name, "workcell"]),
-        deps=[dg.AssetKey([name, "task_spec"])],
         group_name=name,
         code_version=code_version,
         description="The MuJoCo workcell at the teaching placement: MJCF, left/right camera previews, "
@@ -160,17 +140,11 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
             (file, _line_of(file, "objects"), f"objects in {file.name}"),
             (file, _line_of(file, "placement"), f"placement in {file.name}"),
             (task.workcell_path, 1, f"workcell {task.workcell_path.name}")),
-        kinds={"mujoco"},
+        kinds={"mujoco"}, automation_condition=AUTOMATION,
     )
     def _workcell(context: dg.AssetExecutionContext, runs: RunsResource) -> dg.MaterializeResult:
         layout = runs.layout(name)
-        try:
-            spec = read_task_spec(layout)
-        except ArtifactError as exc:
-            raise dg.Failure(description=str(exc)) from None
-        if stage_code_version(spec, "workcell") != code_version:
-            raise dg.Failure(description=f"{layout.task_dir / 'task_spec'} holds an older version of "
-                                         f"{file.name}; materialize {name}/task_spec first")
+        spec = current_spec(task, "workcell")
         result = write_workcell(spec, layout, thumbnail_width=PREVIEW_WIDTH)
         context.log.info(f"wrote {result.mjcf.parent}")
         s = result.stats
@@ -222,13 +196,13 @@ def invalid_spec_asset(bad: InvalidSpec, asset_name: str) -> dg.AssetsDefinition
         description=(f"**{bad.file.name} does not load**, so its task has no assets. Fix the file and "
                      f"reload the code location.\n\n```\n{message}\n```"),
         metadata={"file": dg.MetadataValue.path(str(bad.file)),
-                  "errors": dg.MetadataValue.md(_issues_table(bad.issues)),
+                  "errors": dg.MetadataValue.md(issues_table(bad.issues)),
                   **code_references((bad.file, first_line, f"first error in {bad.file.name}"))},
         kinds={"yaml"},
     )
     def _invalid() -> None:
         raise dg.Failure(description=f"{bad.file.name} does not load:\n{message}",
-                         metadata={"errors": dg.MetadataValue.md(_issues_table(bad.issues))},
+                         metadata={"errors": dg.MetadataValue.md(issues_table(bad.issues))},
                          allow_retries=False)
 
     return _invalid
@@ -262,5 +236,5 @@ def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions
                                 "tasks": dg.MetadataValue.json(sorted(t.name for t in loaded.tasks))}
     if loaded.invalid:
         metadata["invalid_task_specs"] = dg.MetadataValue.md(
-            _issues_table(i for bad in loaded.invalid for i in bad.issues))
+            issues_table(i for bad in loaded.invalid for i in bad.issues))
     return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, resources={"runs": RunsResource()}, metadata=metadata)

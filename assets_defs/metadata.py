@@ -6,7 +6,9 @@ from typing import Any
 
 import dagster as dg
 
-from yoto_pipeline.spec import SpecError
+from typing import Iterable
+
+from yoto_pipeline.spec import SpecError, SpecIssue
 from yoto_pipeline.spec.yaml_lines import load_yaml_with_lines
 
 
@@ -44,3 +46,6 @@ def code_references(*refs: tuple[Path, int | None, str]) -> dict[str, dg.CodeRef
             for path, line, label in refs])}
 
 
+def issues_table(issues: Iterable[SpecIssue]) -> str:
+    return md_table([{"file": Path(i.file).name, "line": i.line or "", "field": i.path or "(file)",
+                      "problem": i.message} for i in issues])

@@ -5,30 +5,18 @@ function and turns the summary into metadata.
 """
 import dagster as dg
 
-from yoto_pipeline.artifacts import ArtifactError, read_task_spec, stage_code_version
+from yoto_pipeline.artifacts import ArtifactError, stage_code_version
 from yoto_pipeline.demo import DemoError
 from yoto_pipeline.keyframes import KeyframeError
 from yoto_pipeline.perception import PerceptionError
 from yoto_pipeline.spec import LoadedTask
 from yoto_pipeline.stages import video
 
+from .common import AUTOMATION, current_spec, output_version
 from .metadata import code_references, line_of, md_png, md_table
 from .resources import RunsResource
 
 STAGE_ERRORS = (ArtifactError, DemoError, PerceptionError, KeyframeError)
-
-
-def upstream_spec(runs: RunsResource, task: LoadedTask, stage: str) -> LoadedTask:
-    """The spec as task_spec last wrote it, refused if it is older than this code location's."""
-    layout = runs.layout(task.name)
-    try:
-        spec = read_task_spec(layout)
-    except ArtifactError as exc:
-        raise dg.Failure(description=str(exc)) from None
-    if stage_code_version(spec, stage) != stage_code_version(task, stage):
-        raise dg.Failure(description=f"{layout.task_dir / 'task_spec'} holds an older version of "
-                                     f"{task.path.name}; materialize {task.name}/task_spec first")
-    return spec
 
 
 def _fail(exc: Exception) -> dg.Failure:
@@ -39,7 +27,7 @@ def raw_video_asset(task: LoadedTask) -> dg.AssetsDefinition:
     name, file = task.name, task.path
 
     @dg.asset(
-        key=dg.AssetKey([name, "raw_video"]), deps=[dg.AssetKey([name, "task_spec"])], group_name=name,
+        key=dg.AssetKey([name, "raw_video"]), group_name=name, automation_condition=AUTOMATION,
         code_version=stage_code_version(task, "raw_video"),
         description="The binocular demonstration: the recorded left/right videos the YAML names, validated, or "
                     "a synthetic gloved-hands rendering of its teaching (640x480 mp4 pair, calibration JSON, "
@@ -48,7 +36,7 @@ def raw_video_asset(task: LoadedTask) -> dg.AssetsDefinition:
         kinds={"mp4"}, pool="simulation",
     )
     def _raw_video(context: dg.AssetExecutionContext, runs: RunsResource) -> dg.MaterializeResult:
-        spec = upstream_spec(runs, task, "raw_video")
+        spec = current_spec(task, "raw_video")
         last = [0]
 
         def progress(i: int, n: int) -> None:
@@ -59,7 +47,7 @@ def raw_video_asset(task: LoadedTask) -> dg.AssetsDefinition:
             s = video.raw_video(spec, runs.layout(name), progress=progress)
         except STAGE_ERRORS as exc:
             raise _fail(exc) from None
-        return dg.MaterializeResult(metadata={
+        return dg.MaterializeResult(data_version=output_version(s.folder), metadata={
             "folder": dg.MetadataValue.path(str(s.folder)), "source": s.source,
             "frames": dg.MetadataValue.int(s.n_frames), "fps": dg.MetadataValue.float(s.fps),
             "image_size": f"{s.width}x{s.height}", "wall_s": dg.MetadataValue.float(round(s.wall_s, 1))})
@@ -72,6 +60,7 @@ def hand_tracks_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
     @dg.asset(
         key=dg.AssetKey([name, "hand_tracks"]), deps=[dg.AssetKey([name, "raw_video"])], group_name=name,
+        automation_condition=AUTOMATION,
         code_version=stage_code_version(task, "hand_tracks"),
         description="Per frame and hand: 2D glove keypoints, the stereo-lifted centre, the Alg. 1 orientation, "
                     "open/closed from contact; plus the objects observed in the first frame (stereo cloud, "
@@ -79,14 +68,14 @@ def hand_tracks_asset(task: LoadedTask) -> dg.AssetsDefinition:
         kinds={"zarr"},
     )
     def _hand_tracks(context: dg.AssetExecutionContext, runs: RunsResource) -> dg.MaterializeResult:
-        spec = upstream_spec(runs, task, "hand_tracks")
+        spec = current_spec(task, "hand_tracks")
         try:
             s = video.hand_tracks(spec, runs.layout(name))
         except STAGE_ERRORS as exc:
             raise _fail(exc) from None
         for hand, a, b in s.dropouts:
             context.log.warning(f"hand {hand} not tracked in frames {a}-{b}")
-        return dg.MaterializeResult(metadata={
+        return dg.MaterializeResult(data_version=output_version(s.store, s.objects_file), metadata={
             "store": dg.MetadataValue.path(str(s.store)), "objects_file": dg.MetadataValue.path(str(s.objects_file)),
             "frames": dg.MetadataValue.int(s.n_frames),
             "per_hand": dg.MetadataValue.md(md_table([{"hand": h, **v} for h, v in s.per_hand.items()])),
@@ -102,6 +91,7 @@ def keyframes_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
     @dg.asset(
         key=dg.AssetKey([name, "keyframes"]), deps=[dg.AssetKey([name, "hand_tracks"])], group_name=name,
+        automation_condition=AUTOMATION,
         code_version=stage_code_version(task, "keyframes"),
         description="Keyframes extracted from the hand tracks (grip changes, hand-speed minima, densification for "
                     "synchronous tasks): keyposes per arm with time stamps and tied objects, and the motion mask.",
@@ -110,13 +100,13 @@ def keyframes_asset(task: LoadedTask) -> dg.AssetsDefinition:
         kinds={"json"},
     )
     def _keyframes(context: dg.AssetExecutionContext, runs: RunsResource) -> dg.MaterializeResult:
-        spec = upstream_spec(runs, task, "keyframes")
+        spec = current_spec(task, "keyframes")
         try:
             s = video.keyframes(spec, runs.layout(name))
         except STAGE_ERRORS as exc:
             raise _fail(exc) from None
         summary = s.keyframes.summary()
-        return dg.MaterializeResult(metadata={
+        return dg.MaterializeResult(data_version=output_version(s.file), metadata={
             "file": dg.MetadataValue.path(str(s.file)), "count": dg.MetadataValue.int(s.keyframes.count),
             "motion_mask": summary["motion_mask"],
             "keyframes": dg.MetadataValue.md(md_table([

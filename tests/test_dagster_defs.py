@@ -76,8 +76,9 @@ def test_fixture_group_keys_deps_versions_and_code_references(tmp_path, monkeypa
     rv, ht, kf = (dg.AssetKey(["pick_box", a]) for a in ("raw_video", "hand_tracks", "keyframes"))
     assert set(specs) == {ts, wc, rv, ht, kf}
     assert {specs[k].group_name for k in specs} == {"pick_box"}
-    assert [d.asset_key for d in specs[wc].deps] == [ts]
-    assert [d.asset_key for d in specs[rv].deps] == [ts]
+    # stages read their spec sections from the file (code versions), not through task_spec's data,
+    # so an edit unsyncs only what reads it (tests/test_dagster_incremental.py)
+    assert list(specs[wc].deps) == [] and list(specs[rv].deps) == []
     assert [d.asset_key for d in specs[ht].deps] == [rv]
     assert [d.asset_key for d in specs[kf].deps] == [ht]
     checks = {k for c in defs.asset_checks for k in c.check_keys}
@@ -183,16 +184,15 @@ def test_materialize_pick_box_group(tmp_path, monkeypatch):
     assert wc_meta["sim_steps_per_s"].value > 500
     assert wc_meta["mjcf"].value == str(wc_dir / "scene.xml")
 
-    # the workcell refuses a task_spec output that is older than the spec it is defined for
+    # an asset refuses to run from a code location older than the task file it reads
     moved = folder / "pick_box.yaml"
     moved.write_text(moved.read_text().replace("teach: {xy: [0.0, 0.15]", "teach: {xy: [0.02, 0.15]"))
-    stale = build_definitions(folder)
     with dg.DagsterInstance.get() as instance:
-        again = dg.materialize(list(stale.assets), resources=stale.resources, instance=instance,
+        again = dg.materialize(list(defs.assets), resources=defs.resources, instance=instance,
                                selection=[dg.AssetKey(["pick_box", "workcell"])], raise_on_error=False)
     assert not again.success
     failure = next(e for e in again.all_events if e.is_step_failure)
-    assert "materialize pick_box/task_spec first" in failure.step_failure_data.error.message + str(
+    assert "changed since the code location loaded it" in failure.step_failure_data.error.message + str(
         failure.step_failure_data.user_failure_data)
 
 
