@@ -41,11 +41,6 @@ class ContactConfig:
     kth_model: int = 3
     grip_close_m: float = 0.006      # fingers closing this much on a touched object: it is carried
     release_spread_m: float = 0.012  # a carrying hand whose fingertips spread this much has let go
-    enclose_fraction: float = 0.8    # grasp volume (fitted hand frame): between the fingers' and the thumb's
-    enclose_min_half_width_m: float = 0.03  # jaw coordinates (this fraction of each), this wide across,
-    enclose_depth_m: float = 0.04    # from this far behind the fingertips' plane
-    enclose_front_m: float = 0.004   # to this far in front of it
-    enclose_min_points: int = 12     # object points in that volume: the object is held, not pressed
     stereo_gate_m: float = 0.06      # with observed objects, stereo evidence counts this near one only
     min_fingertips: int = 1          # touching fingertips needed for "closed"
     kth_point: int = 10              # robust nearest distance: the k-th nearest object point
@@ -291,28 +286,8 @@ class ContactTracker:
         self._least[hand] = np.fmin(least, pair)
         return bool(ok.sum() >= 1 and np.mean(grown[ok]) >= self.config.release_spread_m)
 
-    def enclosed(self, hand_frame: tuple[np.ndarray, np.ndarray, np.ndarray] | None, hand: str) -> bool | None:
-        """Whether an observed object lies between the fitted hand's fingers and thumb (a grasp),
-        rather than in front of the fingertips (a press or a push). hand_frame: (rotation,
-        origin, articulation (reach, spread, angle)) of the glove fit; None: unknown."""
-        if hand_frame is None or not self.clouds:
-            return None
-        R, t, (reach, spread, alpha) = hand_frame
-        c = self.config
-        sign = 1.0 if hand == "R" else -1.0
-        far = reach * (1 + 2 * np.cos(alpha)) / 2
-        for cloud in self.clouds.values():
-            local = (cloud - t) @ R
-            jaw = sign * local[:, 1]
-            inside = ((np.abs(local[:, 0]) <= max(spread, c.enclose_min_half_width_m))
-                      & (jaw >= -reach * c.enclose_fraction) & (jaw <= far * c.enclose_fraction)
-                      & (local[:, 2] >= -c.enclose_depth_m) & (local[:, 2] <= c.enclose_front_m))
-            if int(inside.sum()) >= c.enclose_min_points:
-                return True
-        return False
-
     def update(self, hand: str, measured: np.ndarray | None, tips: np.ndarray | None,
-               stereo: np.ndarray | None, enclosed: bool | None = None) -> tuple[bool, np.ndarray]:
+               stereo: np.ndarray | None, grasping: bool | None = None) -> tuple[bool, np.ndarray]:
         """One frame of one hand. measured: (6, 3) markers lifted this frame (NaN where not), None
         when the hand is not seen (the state is held); tips: (5, 3) fingertips to test (measured or
         filled); stereo: (5,) stereo distances, None where not measured. Returns (closed, the
@@ -335,7 +310,8 @@ class ContactTracker:
         elif closed:
             closed = int(np.sum((st <= c.touch_off_m) | (md <= c.touch_off_model_m))) >= c.min_fingertips
             pending = self._pending.get(hand)
-            grasped = self._closed_on(hand, measured, md) if enclosed is None else enclosed
+            # the tracker's reading of the fitted hand (fingers drawn in), else the fingers' closing
+            grasped = self._closed_on(hand, measured, md) if grasping is None else grasping
             if closed and pending is not None and grasped:
                 self.attached[hand] = pending  # the fingers closed on it: carried from now on
                 self._since[hand] = self._clock

@@ -60,7 +60,8 @@ class TrackingConfig:
     hand_length_m: float = 0.18                       # wrist to middle fingertip, for the bare-hand mono depth
     sgbm_radius_px: float = 3.0                       # keypoint depth for backends without a right match
     fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
-    closed_reach_m: float = 0.072                     # fitted reach at most this: fingers drawn in, not spread open
+    closed_reach_m: float = 0.079                     # fitted reach at most this: fingers drawn in (a grasp
+                                                      # reaches <= 0.075), not spread open (0.085)
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -566,18 +567,16 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                                      rig.project(tips[tip_known & ~tip_seen], "left")])
                 pts = object_points_near_hand(rig, left, right, uv, tips[tip_known], all_uv, all_r, cfg.contact)
                 stereo = fingertip_distances(tips, pts, cfg.contact.kth_point)
-            # with a model fit, contact judges the fingers' closing and carries the object by the whole
-            # fitted hand, not by whichever markers happen to be in view from frame to frame
-            enclosed = contact.enclosed((fit.rotation, fit.position, fit.shape) if fit is not None else None, hand)
-            closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo, enclosed)
-            # closed = a grasp: the fingers touched an object and closed on it. A touch alone (pressing
-            # a cabinet down, pushing a drawer shut) leaves the hand open, as a gripper would be.
-            # The same holds for a hand that touches with its fingers drawn in (around the object, or
-            # clenched: squeezing a basket between two fists); a touching hand spread open is
-            # pressing or pushing. Contact and the fitted articulation together, never the shape alone.
+            # Closed = touching an object with the fingers drawn in (around it, or clenched: squeezing
+            # a basket between two fists); a touching hand spread open is pressing or pushing (a
+            # cabinet held down, a drawer pushed shut) and stays open, as a gripper would. Contact and
+            # the fitted articulation together, never the shape alone. A grasped object's cloud is
+            # carried by the whole fitted hand, not by whichever markers happen to be in view.
             recent = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
             drawn_in = recent is not None and recent.shape[0] <= cfg.closed_reach_m
-            grips[hand].append(closed and (contact.grasping(hand) or drawn_in))
+            closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo,
+                                          drawn_in if recent is not None else None)
+            grips[hand].append(closed and drawn_in)
             touches[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
