@@ -25,6 +25,7 @@ from yoto_pipeline.spec import LoadedTask, SpecError, SpecIssue, discover_task_f
 from .common import AUTOMATION, current_spec
 from .metadata import code_references, issues_table, line_of as _line_of, md_png, md_table
 from .resources import RunsResource
+from .proliferate_assets import proliferate_assets, proliferate_checks
 from .video_assets import video_assets, video_checks
 
 TASK_SPECS_ENV = "YOTO_TASK_SPECS"
@@ -168,11 +169,11 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
 
 def task_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
-    return [task_spec_asset(task), workcell_asset(task), *video_assets(task)]
+    return [task_spec_asset(task), workcell_asset(task), *video_assets(task), *proliferate_assets(task)]
 
 
 def task_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
-    return video_checks(task)
+    return [*video_checks(task), *proliferate_checks(task)]
 
 
 # --------------------------------------------------------------------------- files that do not load

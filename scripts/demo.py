@@ -67,24 +67,55 @@ def main(argv: list[str] | None = None) -> int:
     print(f"demo: materializing group {args.task!r} ({len(keys)} assets: "
           f"{', '.join(k.to_user_string() for k in keys)}) on DAGSTER_HOME={home}", flush=True)
     start = time.perf_counter()
+    from yoto_pipeline.proliferate.rollout import select_partitions
+
+    task = names[args.task]
+    quick = task.spec.training.profiles["quick"]
+    graph = defs.resolve_asset_graph()
+    order = [k for k in graph.toposorted_asset_keys if k in set(keys)]
+    partitioned = [k for k in order if graph.get(k).partitions_def is not None]
+    # one run for what comes before the partitioned rollouts, one per rollout partition the quick
+    # profile uses, one for what comes after; blocking checks stop the chain where they fail
+    plan: list[tuple[list, str | None]] = []
+    if partitioned:
+        cut = order.index(partitioned[0])
+        plan.append((order[:cut], None))
+        for pkey in select_partitions(task.spec, quick.max_rollouts):
+            plan.append((partitioned, pkey))
+        rest = [k for k in order[cut:] if k not in partitioned]
+        if rest:
+            plan.append((rest, None))
+    else:
+        plan.append((order, None))
+    runs_done = []
     with dg.DagsterInstance.get() as instance:
-        result = dg.materialize([*defs.assets, *(defs.asset_checks or [])], resources=defs.resources, instance=instance,
-                                selection=dg.AssetSelection.groups(args.task), raise_on_error=False,
-                                tags={"yoto/entry": "make demo"},
-                                run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}})
+        for selection, pkey in plan:
+            label = ", ".join(k.path[-1] for k in selection) + (f" [{pkey}]" if pkey else "")
+            print(f"demo: materializing {label}", flush=True)
+            result = dg.materialize([*defs.assets, *(defs.asset_checks or [])], resources=defs.resources,
+                                    instance=instance, selection=selection, partition_key=pkey,
+                                    raise_on_error=False, tags={"yoto/entry": "make demo"},
+                                    run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}})
+            runs_done.append(result.run_id)
+            failed_checks = [ev for ev in result.get_asset_check_evaluations() if not ev.passed]
+            if not result.success or failed_checks:
+                for event in result.all_events:
+                    if event.is_step_failure:
+                        data = event.step_failure_data
+                        print(f"demo: step {event.step_key} failed: {data.error.message if data.error else ''}"
+                              f"{' ' + str(data.user_failure_data.description) if data.user_failure_data else ''}",
+                              file=sys.stderr)
+                for ev in failed_checks:
+                    print(f"demo: check {ev.asset_key.to_user_string()}:{ev.check_name} failed: "
+                          f"{dict((k, v.value) for k, v in ev.metadata.items())}", file=sys.stderr)
+                print(f"demo: run {result.run_id} failed after {time.perf_counter() - start:.1f} s; see `make ui` "
+                      f"for the logs", file=sys.stderr)
+                return 1
     elapsed = time.perf_counter() - start
-    if not result.success:
-        for event in result.all_events:
-            if event.is_step_failure:
-                data = event.step_failure_data
-                print(f"demo: step {event.step_key} failed: {data.error.message if data.error else ''}"
-                      f"{' ' + str(data.user_failure_data.description) if data.user_failure_data else ''}",
-                      file=sys.stderr)
-        print(f"demo: run {result.run_id} failed after {elapsed:.1f} s; see `make ui` for the logs", file=sys.stderr)
-        return 1
+    result_id = ", ".join(runs_done)
 
     task_dir = runs / args.task
-    print(f"\ndemo: run {result.run_id} succeeded in {elapsed:.1f} s. Results:")
+    print(f"\ndemo: {len(runs_done)} runs succeeded in {elapsed:.1f} s ({result_id}). Results:")
     for key in keys:
         folder = task_dir / key.path[-1]
         files = sorted(p.name for p in folder.iterdir() if not p.name.startswith(".")) if folder.is_dir() else []
@@ -92,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     preview = task_dir / "workcell" / "preview_left.png"
     if preview.is_file():
         print(f"  preview (left camera):       {preview}")
-    print(f"\nBrowse the assets, their metadata and this run with `make ui` (http://127.0.0.1:3000).")
+    print("\nBrowse the assets, their metadata and this run with `make ui` (http://127.0.0.1:3000).")
     return 0
 
 

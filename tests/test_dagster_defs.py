@@ -73,16 +73,20 @@ def test_fixture_group_keys_deps_versions_and_code_references(tmp_path, monkeypa
     dg.Definitions.validate_loadable(defs)
     specs = _specs(defs)
     ts, wc = dg.AssetKey(["pick_box", "task_spec"]), dg.AssetKey(["pick_box", "workcell"])
-    rv, ht, kf = (dg.AssetKey(["pick_box", a]) for a in ("raw_video", "hand_tracks", "keyframes"))
-    assert set(specs) == {ts, wc, rv, ht, kf}
+    rv, ht, kf, im, ro, ad = (dg.AssetKey(["pick_box", a]) for a in (
+        "raw_video", "hand_tracks", "keyframes", "injected_motion", "rollouts", "augmented_dataset"))
+    assert set(specs) == {ts, wc, rv, ht, kf, im, ro, ad}
     assert {specs[k].group_name for k in specs} == {"pick_box"}
     # stages read their spec sections from the file (code versions), not through task_spec's data,
     # so an edit unsyncs only what reads it (tests/test_dagster_incremental.py)
     assert list(specs[wc].deps) == [] and list(specs[rv].deps) == []
     assert [d.asset_key for d in specs[ht].deps] == [rv]
     assert [d.asset_key for d in specs[kf].deps] == [ht]
+    assert [d.asset_key for d in specs[im].deps] == [kf] and [d.asset_key for d in specs[ro].deps] == [im]
+    assert [d.asset_key for d in specs[ad].deps] == [ro]
+    assert specs[ro].partitions_def.get_partition_keys() == ["g0-0__wood_block-soda_can", "g1-0__wood_block-soda_can"]
     checks = {k for c in defs.asset_checks for k in c.check_keys}
-    assert dg.AssetCheckKey(kf, "count_and_mask_match_yaml") in checks
+    assert {dg.AssetCheckKey(kf, "count_and_mask_match_yaml"), dg.AssetCheckKey(im, "feasible_and_replay_passes")} <= checks
     assert specs[ts].code_version.startswith("0.1.0.task_spec")
     assert specs[wc].code_version.startswith("0.1.0.workcell")
     yaml_refs = [r for r in _code_refs(specs[wc]) if r.file_path == str(folder / "pick_box.yaml")]
@@ -237,7 +241,7 @@ def test_materialize_video_stages_through_keyframes(tmp_path, monkeypatch):
                 "hand_tracks/hand_tracks.zarr", "hand_tracks/objects.npz", "keyframes/keyframes.json",
                 "keyframes/keyframes_fig5.png", "keyframes/check.json"):
         assert (task_dir / rel).exists(), rel
-    evals = [e.asset_check_evaluation for e in result.all_events if e.event_type_value == "ASSET_CHECK_EVALUATION"]
+    evals = result.get_asset_check_evaluations()
     assert [(ev.check_name, ev.passed) for ev in evals] == [("count_and_mask_match_yaml", True)], evals
     meta = result.asset_materializations_for_node("pick_box__keyframes")[0].metadata
     assert meta["count"].value == 6

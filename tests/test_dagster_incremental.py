@@ -1,9 +1,12 @@
 """Incremental recompute: which assets an edit of a task file marks unsynced, and what the
 automation sensor would then materialize (issue: Dagster operations, points 1 and 2).
 
-Materializations are recorded with the provenance Dagster itself writes (code version, data
-version, input data versions and event pointers), so the staleness below is Dagster's own
-computation on our asset graph and code versions, without running the simulation stages.
+Materializations are recorded with the provenance Dagster itself writes (code version, the logical
+data version it computes from code version and inputs, input data versions and event pointers), so
+the staleness below is Dagster's own computation on our asset graph and code versions, without
+running the simulation stages. Dagster 1.13 marks an asset unsynced when its own code version
+changed or an upstream has a newer data version; everything downstream of an edit follows once
+automation has re-materialized the assets above it (the last test).
 """
 import os
 import shutil
@@ -12,7 +15,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import dagster as dg  # noqa: E402
 import pytest  # noqa: E402
-from dagster._core.definitions.data_version import (CachingStaleStatusResolver, StaleStatus,  # noqa: E402
+from dagster._core.definitions.data_version import (CachingStaleStatusResolver, DataVersion,  # noqa: E402
+                                                    StaleStatus, compute_logical_data_version,
                                                     get_input_data_version_tag, get_input_event_pointer_tag)
 from dagster._core.loader import LoadingContextForTest  # noqa: E402
 
@@ -31,24 +35,43 @@ def _folder(tmp_path):
     return folder
 
 
-def _record_all(defs: dg.Definitions, instance: dg.DagsterInstance) -> None:
-    """Record a materialization of every asset, upstream first, as a run would."""
+def _partitions(graph, key) -> list[str | None]:
+    pdef = graph.get(key).partitions_def
+    return [None] if pdef is None else list(pdef.get_partition_keys())
+
+
+def _record_all(defs: dg.Definitions, instance: dg.DagsterInstance, only: set[str] | None = None) -> None:
+    """Record a materialization of every asset (every partition), upstream first, as runs would;
+    only: just these asset[partition] names."""
     graph = defs.resolve_asset_graph()
     for key in graph.toposorted_asset_keys:
         node = graph.get(key)
-        tags = {"dagster/code_version": node.code_version, "dagster/data_version": f"{key.to_user_string()}-1"}
-        for parent in node.parent_keys:
-            record = instance.fetch_materializations(parent, limit=1).records[0]
-            tags[get_input_data_version_tag(parent)] = record.asset_materialization.tags["dagster/data_version"]
-            tags[get_input_event_pointer_tag(parent)] = str(record.storage_id)
-        instance.report_runless_asset_event(dg.AssetMaterialization(asset_key=key, tags=tags))
+        for pkey in _partitions(graph, key):
+            name = key.to_user_string() + (f"[{pkey}]" if pkey else "")
+            if only is not None and name not in only:
+                continue
+            tags = {"dagster/code_version": node.code_version}
+            inputs = {}
+            for parent in node.parent_keys:
+                record = instance.fetch_materializations(parent, limit=1).records[0]
+                inputs[parent] = DataVersion(record.asset_materialization.tags["dagster/data_version"])
+                tags[get_input_data_version_tag(parent)] = inputs[parent].value
+                tags[get_input_event_pointer_tag(parent)] = str(record.storage_id)
+            # the version Dagster computes for an asset that reports none: code version + inputs
+            tags["dagster/data_version"] = compute_logical_data_version(node.code_version, inputs).value
+            instance.report_runless_asset_event(dg.AssetMaterialization(asset_key=key, partition=pkey, tags=tags))
 
 
 def _unsynced(defs: dg.Definitions, instance: dg.DagsterInstance) -> set[str]:
+    """asset (or asset[partition]) names that are not in sync: stale, or never materialized."""
     graph = defs.resolve_asset_graph()
     resolver = CachingStaleStatusResolver(instance, graph, loading_context=LoadingContextForTest(instance))
-    return {k.to_user_string() for k in graph.materializable_asset_keys
-            if resolver.get_status(k) != StaleStatus.FRESH}
+    out = set()
+    for k in graph.materializable_asset_keys:
+        for pkey in _partitions(graph, k):
+            if resolver.get_status(k, pkey) != StaleStatus.FRESH:
+                out.add(k.to_user_string() + (f"[{pkey}]" if pkey else ""))
+    return out
 
 
 def _edit(folder, old: str, new: str) -> None:
@@ -58,6 +81,8 @@ def _edit(folder, old: str, new: str) -> None:
     path.write_text(text.replace(old, new))
 
 
+ROLLOUTS = {f"pick_box/rollouts[{k}]" for k in ("g0-0__wood_block-soda_can", "g1-0__wood_block-soda_can")}
+PROLIFERATE = {"pick_box/injected_motion", "pick_box/augmented_dataset"} | ROLLOUTS
 VIDEO = {"pick_box/raw_video", "pick_box/hand_tracks", "pick_box/keyframes"}
 EDITS = {
     # what the edit touches -> the assets it must leave unsynced (the task_spec JSON holds everything)
@@ -65,9 +90,11 @@ EDITS = {
     "teaching": ("t: 1.0,", "t: 1.1,", {"pick_box/task_spec"} | VIDEO),
     "placement": ("teach: {xy: [0.0, 0.15]", "teach: {xy: [0.02, 0.15]",
                   {"pick_box/task_spec", "pick_box/workcell"} | VIDEO),
-    # the keyframe check reads the substeps (the motion mask follows from their arms)
+    # the keyframe check reads the substeps (the motion mask follows from their arms), the replay and
+    # the rollouts score them
     "substeps": ("min_height_m: 0.05}\n  - name: lift_can", "min_height_m: 0.06}\n  - name: lift_can",
-                 {"pick_box/task_spec", "pick_box/keyframes"}),
+                 {"pick_box/task_spec", "pick_box/keyframes", "pick_box/injected_motion"} | ROLLOUTS),
+    "augmentation": ("yaw_deg: [-10, 10]}", "yaw_deg: [-12, 12]}", {"pick_box/task_spec", "pick_box/augmented_dataset"}),
 }
 
 
@@ -96,4 +123,22 @@ def test_automation_requests_exactly_the_unsynced_assets(tmp_path):
     second = dg.evaluate_automation_conditions(defs=after, instance=instance, cursor=first.cursor)
     requested = {r.key.to_user_string() for r in second.results if r.true_subset.size}
     # the downstream assets follow in the same run once their upstream is requested
+    # exactly the unsynced assets; injected_motion and below wait for the keyframes' blocking check
+    # to pass on the new keyframes, then follow (their upstream has a new data version)
     assert requested == {"pick_box/task_spec"} | VIDEO, requested
+
+
+def test_a_new_grid_point_adds_partitions_and_leaves_the_rest_in_sync(tmp_path):
+    folder = _folder(tmp_path)
+    instance = dg.DagsterInstance.ephemeral()
+    before = build_definitions(folder)
+    _record_all(before, instance)
+    _edit(folder, "grid: [{xy: [0.0, -0.15]}]", "grid: [{xy: [0.0, -0.15]}, {xy: [0.03, -0.15]}]")
+    after = build_definitions(folder)
+    graph = after.resolve_asset_graph()
+    keys = graph.get(dg.AssetKey(["pick_box", "rollouts"])).partitions_def.get_partition_keys()
+    assert len(keys) == 4
+    # the two new partitions are missing and the spec JSON changed; the existing rollouts, and what
+    # reads them, stay in sync until the new ones are materialized
+    assert _unsynced(after, instance) == {"pick_box/task_spec", "pick_box/rollouts[g0-1__wood_block-soda_can]",
+                                          "pick_box/rollouts[g1-1__wood_block-soda_can]"}

@@ -34,14 +34,24 @@ SPEC_SCHEMA = "yoto.task_spec/1"
 # Version of each stage's library code; part of the stage's code_version together with the hash
 # of exactly the spec sections it reads (STAGE_SECTIONS; None = the whole spec and workcell).
 STAGE_VERSIONS: dict[str, str] = {"task_spec": "1", "workcell": "1", "raw_video": "1", "hand_tracks": "1",
-                                   "keyframes": "1"}
-_DEMO_SECTIONS = ("workcell", "objects", "placement", "teaching", "demonstration")
+                                   "keyframes": "1", "injected_motion": "1", "rollouts": "1", "augmented_dataset": "1",
+                                   "checkpoint": "1", "eval_report": "1"}
+# the demonstration happens at the teaching placement: the rollout grid is not part of it
+_DEMO_SECTIONS = ("workcell", "objects", "placement.teach", "teaching", "demonstration")
 STAGE_SECTIONS: dict[str, tuple[str, ...] | None] = {
     "task_spec": None,
-    "workcell": ("workcell", "objects", "placement"),
+    "workcell": ("workcell", "objects", "placement.teach"),
     "raw_video": _DEMO_SECTIONS,
     "hand_tracks": _DEMO_SECTIONS,
     "keyframes": _DEMO_SECTIONS + ("synchronous", "substeps", "keyframes"),
+    # reads the keyframes' data plus the scene and the substeps it scores
+    "injected_motion": ("workcell", "objects", "synchronous", "substeps", "keyframes"),
+    # not the placement grid: a partition key names its grid point, so appending a point adds
+    # partitions and leaves the existing ones in sync (grid points are append-only)
+    "rollouts": ("workcell", "objects", "synchronous", "substeps"),
+    "augmented_dataset": ("workcell", "objects", "placement.valid_area", "augmentation", "training"),
+    "checkpoint": ("training",),
+    "eval_report": ("workcell", "objects", "placement", "substeps", "evaluation", "training"),
 }
 
 

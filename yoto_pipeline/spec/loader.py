@@ -158,11 +158,16 @@ class LoadedTask:
         return self.spec.name
 
     def section_hash(self, *sections: str) -> str:
-        """Hash of exactly the named spec sections ('workcell' names the workcell file)."""
+        """Hash of exactly the named spec sections ('workcell' names the workcell file; 'placement.teach'
+        and 'placement.valid_area' the teaching poses and the valid areas alone, without the grid)."""
         payload = {}
         for section in sections:
             if section == "workcell":
                 payload[section] = self.workcell.model_dump(mode="json")
+            elif section in ("placement.teach", "placement.valid_area"):
+                part = section.split(".", 1)[1]
+                payload[section] = {name: getattr(p, part).model_dump(mode="json")
+                                    for name, p in self.spec.placement.objects.items()}
             else:
                 payload[section] = self.spec.model_dump(mode="json").get(section)
         return canonical_hash(payload)[:16]
