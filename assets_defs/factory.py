@@ -25,7 +25,9 @@ from yoto_pipeline.spec import LoadedTask, SpecError, SpecIssue, discover_task_f
 from .common import AUTOMATION, current_spec
 from .metadata import code_references, issues_table, line_of as _line_of, md_png, md_table
 from .resources import RunsResource
+from .policy_assets import policy_assets
 from .proliferate_assets import proliferate_assets, proliferate_checks
+from .schedules import retraining_schedule
 from .video_assets import video_assets, video_checks
 
 TASK_SPECS_ENV = "YOTO_TASK_SPECS"
@@ -169,11 +171,28 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
 
 def task_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
-    return [task_spec_asset(task), workcell_asset(task), *video_assets(task), *proliferate_assets(task)]
+    return [task_spec_asset(task), workcell_asset(task), *video_assets(task), *proliferate_assets(task),
+            *policy_assets(task)]
 
 
 def task_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
     return [*video_checks(task), *proliferate_checks(task)]
+
+
+def task_jobs(task: LoadedTask, assets: list[dg.AssetsDefinition]) -> list:
+    """<task>_pipeline: the task's unpartitioned assets; <task>_rollouts and <task>_train: the
+    partitioned ones (one run per partition: a placement x instance, a method)."""
+    plain = [k for a in assets if a.partitions_def is None for k in a.keys]
+    jobs = [dg.define_asset_job(f"{task.name}_pipeline", selection=dg.AssetSelection.assets(*plain),
+                                description=f"the unpartitioned assets of task {task.name} ({task.path.name})")]
+    for a in assets:
+        if a.partitions_def is not None:
+            stage = a.key.path[-1]
+            suffix = {"rollouts": "rollouts", "checkpoint": "train"}.get(stage, stage)
+            jobs.append(dg.define_asset_job(f"{task.name}_{suffix}", selection=dg.AssetSelection.assets(a.key),
+                                            partitions_def=a.partitions_def,
+                                            description=f"{task.name}/{stage}, one run per partition"))
+    return jobs
 
 
 # --------------------------------------------------------------------------- files that do not load
@@ -230,12 +249,12 @@ def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions
                 assets, git_url=os.environ[GIT_URL_ENV], git_branch=os.environ.get(GIT_BRANCH_ENV, "main"),
                 file_path_mapping=dg.AnchorBasedFilePathMapping(
                     local_file_anchor=REPO_ROOT / "pyproject.toml", file_anchor_path_in_repository="pyproject.toml")))
-    jobs = [dg.define_asset_job(f"{t.name}_pipeline", selection=dg.AssetSelection.groups(t.name),
-                                description=f"every asset of task {t.name} ({t.path.name})")
-            for t in loaded.tasks]
+    jobs = [job for t in loaded.tasks for job in task_jobs(t, [a for a in assets if a.group_names_by_key
+                                                               and t.name in a.group_names_by_key.values()])]
     metadata: dict[str, Any] = {"task_specs_folder": dg.MetadataValue.path(str(loaded.folder)),
                                 "tasks": dg.MetadataValue.json(sorted(t.name for t in loaded.tasks))}
     if loaded.invalid:
         metadata["invalid_task_specs"] = dg.MetadataValue.md(
             issues_table(i for bad in loaded.invalid for i in bad.issues))
-    return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, resources={"runs": RunsResource()}, metadata=metadata)
+    schedules = [retraining_schedule(t) for t in loaded.tasks]
+    return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, schedules=schedules, resources={"runs": RunsResource()}, metadata=metadata)

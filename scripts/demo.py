@@ -73,20 +73,29 @@ def main(argv: list[str] | None = None) -> int:
     quick = task.spec.training.profiles["quick"]
     graph = defs.resolve_asset_graph()
     order = [k for k in graph.toposorted_asset_keys if k in set(keys)]
-    partitioned = [k for k in order if graph.get(k).partitions_def is not None]
-    # one run for what comes before the partitioned rollouts, one per rollout partition the quick
-    # profile uses, one for what comes after; blocking checks stop the chain where they fail
+    # consecutive unpartitioned assets run together; a partitioned one runs once per partition the
+    # quick profile uses (the rollouts it keeps, BiDP's checkpoint); blocking checks stop the chain
+    def demo_partitions(key) -> list[str]:
+        stage = key.path[-1]
+        if stage == "rollouts":
+            return select_partitions(task.spec, quick.max_rollouts)
+        if stage == "checkpoint":
+            methods = list(task.spec.training.methods)
+            return ["bidp"] if "bidp" in methods else methods[:1]
+        return list(graph.get(key).partitions_def.get_partition_keys())
+
     plan: list[tuple[list, str | None]] = []
-    if partitioned:
-        cut = order.index(partitioned[0])
-        plan.append((order[:cut], None))
-        for pkey in select_partitions(task.spec, quick.max_rollouts):
-            plan.append((partitioned, pkey))
-        rest = [k for k in order[cut:] if k not in partitioned]
-        if rest:
-            plan.append((rest, None))
-    else:
-        plan.append((order, None))
+    batch: list = []
+    for key in order:
+        if graph.get(key).partitions_def is None:
+            batch.append(key)
+            continue
+        if batch:
+            plan.append((batch, None))
+            batch = []
+        plan += [([key], pkey) for pkey in demo_partitions(key)]
+    if batch:
+        plan.append((batch, None))
     runs_done = []
     with dg.DagsterInstance.get() as instance:
         for selection, pkey in plan:

@@ -73,9 +73,11 @@ def test_fixture_group_keys_deps_versions_and_code_references(tmp_path, monkeypa
     dg.Definitions.validate_loadable(defs)
     specs = _specs(defs)
     ts, wc = dg.AssetKey(["pick_box", "task_spec"]), dg.AssetKey(["pick_box", "workcell"])
-    rv, ht, kf, im, ro, ad = (dg.AssetKey(["pick_box", a]) for a in (
-        "raw_video", "hand_tracks", "keyframes", "injected_motion", "rollouts", "augmented_dataset"))
-    assert set(specs) == {ts, wc, rv, ht, kf, im, ro, ad}
+    rv, ht, kf, im, ro, ad, ck = (dg.AssetKey(["pick_box", a]) for a in (
+        "raw_video", "hand_tracks", "keyframes", "injected_motion", "rollouts", "augmented_dataset", "checkpoint"))
+    assert set(specs) == {ts, wc, rv, ht, kf, im, ro, ad, ck}
+    assert [d.asset_key for d in specs[ck].deps] == [ad]
+    assert specs[ck].partitions_def.get_partition_keys() == ["bidp", "dp3", "equibot"]
     assert {specs[k].group_name for k in specs} == {"pick_box"}
     # stages read their spec sections from the file (code versions), not through task_spec's data,
     # so an edit unsyncs only what reads it (tests/test_dagster_incremental.py)

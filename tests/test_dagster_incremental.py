@@ -21,6 +21,8 @@ from dagster._core.definitions.data_version import (CachingStaleStatusResolver, 
 from dagster._core.loader import LoadingContextForTest  # noqa: E402
 
 from assets_defs.factory import build_definitions  # noqa: E402
+from assets_defs.schedules import retraining_requests  # noqa: E402
+from yoto_pipeline.spec import load_task  # noqa: E402
 
 from test_dagster_defs import FIXTURE, REPO  # noqa: E402
 
@@ -142,3 +144,38 @@ def test_a_new_grid_point_adds_partitions_and_leaves_the_rest_in_sync(tmp_path):
     # reads them, stay in sync until the new ones are materialized
     assert _unsynced(after, instance) == {"pick_box/task_spec", "pick_box/rollouts[g0-1__wood_block-soda_can]",
                                           "pick_box/rollouts[g1-1__wood_block-soda_can]"}
+
+
+# --------------------------------------------------------------------------- retraining schedule
+
+def _checkpoint_event(defs, method: str, dataset_version: str) -> dg.AssetMaterialization:
+    node = defs.resolve_asset_graph().get(dg.AssetKey(["pick_box", "checkpoint"]))
+    return dg.AssetMaterialization(asset_key=node.key, partition=method, metadata={"dataset_version": dataset_version},
+                                   tags={"dagster/code_version": node.code_version})
+
+
+def test_retraining_schedule_skips_unless_something_upstream_changed(tmp_path):
+    folder = _folder(tmp_path)
+    defs = build_definitions(folder)
+    schedule = defs.resolve_schedule_def("pick_box_retrain")
+    assert schedule.cron_schedule == "0 3 * * 1" and schedule.job_name == "pick_box_train"
+    instance = dg.DagsterInstance.ephemeral()
+    task = load_task(folder / "pick_box.yaml")
+
+    def tick():
+        out = retraining_requests(task, instance)
+        return (out, None) if isinstance(out, list) else ([], out.skip_message)
+
+    requests, skipped = tick()
+    assert not requests and "never materialized" in skipped
+    dataset = dg.AssetKey(["pick_box", "augmented_dataset"])
+    instance.report_runless_asset_event(dg.AssetMaterialization(dataset, tags={"dagster/data_version": "aaaa1111"}))
+    requests, _ = tick()
+    assert sorted(r.partition_key for r in requests) == ["bidp", "dp3", "equibot"]  # none trained yet
+    for method in ("bidp", "dp3", "equibot"):
+        instance.report_runless_asset_event(_checkpoint_event(defs, method, "aaaa1111"))
+    requests, skipped = tick()
+    assert not requests and "trained on dataset aaaa1111" in skipped
+    instance.report_runless_asset_event(dg.AssetMaterialization(dataset, tags={"dagster/data_version": "bbbb2222"}))
+    requests, _ = tick()
+    assert sorted(r.partition_key for r in requests) == ["bidp", "dp3", "equibot"]  # a new dataset

@@ -1,0 +1,159 @@
+"""Injection: reference keyframes, hand-eye mapping into the arms' base frames, the Eq. 2 split,
+anchors, reachability and replay reports (keyframe index, arm, reason), the replay of a task."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from yoto_pipeline.keyframes.model import Keyframes, vec_tuple
+from yoto_pipeline.proliferate import ProliferationError
+from yoto_pipeline.proliferate.inject import (REPORT_FILE, VIDEO_FILE, InjectedMotion, anchor_frames,
+                                              camera_to_world, inject, split_by_mask)
+from yoto_pipeline.proliferate.reference import reference_keyframes
+from yoto_pipeline.spec import load_task
+from yoto_pipeline.motion.keyposes import scene_frames, teaching_keyframes
+from yoto_pipeline.world.camera import calibration
+from yoto_pipeline.world.robot import mount_transform
+from yoto_pipeline.world.scene import build_scene
+
+SPECS = Path(__file__).resolve().parents[1] / "task_specs"
+LID = load_task(SPECS / "uncover_lid.yaml")
+DRAWER = load_task(SPECS / "pull_drawer.yaml")
+
+
+def _with_pose(kf: Keyframes, k: int, arm: str, shift) -> Keyframes:
+    """The keyframes with one arm's pose at keyframe k moved (world frame, camera pose dropped)."""
+    frames = list(kf.keyframes)
+    p = frames[k].poses[arm]
+    new = p.model_copy(update={"position": vec_tuple(np.add(p.position, shift)), "position_camera": None,
+                               "rotation_camera": None})
+    frames[k] = frames[k].model_copy(update={"poses": {**frames[k].poses, arm: new}})
+    return kf.model_copy(update={"keyframes": frames})
+
+
+def test_reference_keyframes_follow_the_teaching():
+    kf = reference_keyframes(DRAWER)
+    spec = DRAWER.spec
+    assert kf.count == spec.keyframes.count
+    assert kf.motion_mask == spec.motion_mask
+    scene = build_scene(DRAWER)
+    teach = teaching_keyframes(scene)
+    for k, (a, b) in enumerate(zip(kf.keyframes, teach)):
+        for arm, target in b.targets.items():
+            assert np.allclose(a.poses[arm].pose, target.pose, atol=1e-8), (k, arm)
+            assert a.poses[arm].tied_object == target.object
+    # a holding arm repeats its last pose: R holds from keyframe 2 to 3 with the pose of keyframe 1
+    assert np.allclose(kf.keyframes[2].poses["R"].pose, kf.keyframes[1].poses["R"].pose)
+    assert not kf.keyframes[2].poses["R"].moved
+    # the left hand carries the item into keyframe 6 (0-based; grasped at 5)
+    assert kf.keyframes[6].poses["L"].held_object == "item"
+    assert kf.keyframes[5].poses["L"].held_object is None
+    assert kf.diagnostics["tied_frames"][0]["R"] == "drawer/handle"
+    # round trip through the keyframes asset's JSON
+    assert Keyframes.model_validate_json(kf.to_json()) == kf
+
+
+def test_split_by_mask_is_eq2():
+    split, mixed = split_by_mask(DRAWER.spec.motion_mask, synchronous=False)
+    K = len(DRAWER.spec.motion_mask)
+    assert split == {"L": [2, 4, 5, 6, 7, 8], "R": [0, 1, 3, 9]}
+    assert len(split["L"]) + len(split["R"]) == K and not mixed      # K = |A^L| + |A^R| = |A| / 2
+    sync, _ = split_by_mask(LID.spec.motion_mask, synchronous=True)
+    assert sync["L"] == sync["R"] == list(range(len(LID.spec.motion_mask)))
+    both, mixed = split_by_mask([(1, 0), (1, 1), (0, 1)], synchronous=False)
+    assert both == {"L": [0, 1], "R": [1, 2]} and mixed == [1]
+
+
+def test_camera_poses_go_through_the_hand_eye_transform():
+    kf = reference_keyframes(DRAWER)
+    T_wc = calibration(DRAWER.workcell.camera).T_world_camera
+    poses, mismatch = camera_to_world(kf, T_wc)
+    assert mismatch < 1e-6
+    assert np.allclose(poses[3, 1], kf.keyframes[3].poses["R"].pose, atol=1e-7)
+    # another hand-eye transform moves every keypose with it: the camera frame is the source
+    shift = np.eye(4)
+    shift[:3, 3] = [0.01, -0.02, 0.005]
+    moved, mismatch2 = camera_to_world(kf, shift @ T_wc)
+    assert np.allclose(moved[:, :, :3, 3] - poses[:, :, :3, 3], [0.01, -0.02, 0.005], atol=1e-7)
+    assert mismatch2 == pytest.approx(np.linalg.norm([0.01, -0.02, 0.005]), abs=1e-6)
+
+
+def test_anchor_frames_without_named_frames():
+    """Perception's keyframes name objects, not frames: the nearest frame of the tied object, and
+    while the arm holds what it grasped, the frame it grasped it by."""
+    kf = reference_keyframes(DRAWER)
+    bare = kf.model_copy(update={"diagnostics": {}})
+    scene = build_scene(DRAWER)
+    frames = scene_frames(scene)
+    poses, _ = camera_to_world(bare, calibration(DRAWER.workcell.camera).T_world_camera)
+    anchors = anchor_frames(bare, poses, frames, ["drawer", "item"])
+    assert anchors[1]["R"] == "drawer/handle"      # the grasp of the bar
+    assert anchors[2]["L"] == "drawer/top"         # the press on the cabinet top
+    assert anchors[5]["L"] == "item/body"          # the grasp of the item
+    assert anchors[0]["L"] == "world"              # the left arm at home, tied to nothing
+    named = anchor_frames(kf, poses, frames, ["drawer", "item"])
+    assert named[6]["L"] == "drawer/handle"        # the teaching's own frame of the carry
+    # a carried object: lifted, it moves with its grasp; set down lower, with the place it goes to
+    for task, obj, checks in ((LID, "lidded_box", {6: "lidded_box/skirt_py", 9: "lidded_box/foot_py"}),
+                              (load_task(SPECS / "unscrew_bottle.yaml"), "capped_bottle",
+                               {1: "capped_bottle/body"})):
+        ref = reference_keyframes(task)
+        b = ref.model_copy(update={"diagnostics": {}})
+        p, _ = camera_to_world(b, calibration(task.workcell.camera).T_world_camera)
+        got = anchor_frames(b, p, scene_frames(build_scene(task)), [obj])
+        for k, frame in checks.items():
+            assert got[k]["L"] == frame == ref.diagnostics["tied_frames"][k]["L"], (task.name, k)
+    with pytest.raises(ProliferationError, match="not an object of the task"):
+        frames_wrong = list(bare.keyframes)
+        p = frames_wrong[0].poses["R"].model_copy(update={"tied_object": "nonexistent"})
+        frames_wrong[0] = frames_wrong[0].model_copy(update={"poses": {**frames_wrong[0].poses, "R": p}})
+        anchor_frames(bare.model_copy(update={"keyframes": frames_wrong}), poses, frames, ["drawer", "item"])
+
+
+def test_inject_reference_passes_and_round_trips(tmp_path):
+    motion = inject(LID, reference_keyframes(LID), tmp_path)
+    assert motion.passed, motion.summary()
+    assert motion.substeps_passed == len(LID.spec.substeps)
+    assert (tmp_path / REPORT_FILE).is_file() and (tmp_path / VIDEO_FILE).stat().st_size > 1000
+    loaded = InjectedMotion.load(tmp_path)
+    assert loaded == motion.model_copy(update={"timings": {}})   # wall times are not saved
+    T_wb = mount_transform(LID.workcell.arms["L"])
+    kp = loaded.keyposes[4]["L"]
+    assert np.allclose(T_wb @ np.asarray(kp.T_base), np.asarray(kp.T_world), atol=1e-8)
+    assert kp.q is not None and len(kp.q) == 6 and kp.tcp_position_error_mm < 5.0
+    assert all(kp["L"].executed and kp["R"].executed for kp in loaded.keyposes)   # synchronous: both arms
+    assert [kp.keyframe for kp in loaded.arm_trajectory("R")] == list(range(LID.spec.keyframes.count))
+    # same keyframes, same bytes (the video does not change the replay)
+    inject(LID, reference_keyframes(LID), tmp_path / "again", video=False)
+    assert (tmp_path / "again" / REPORT_FILE).read_bytes() == (tmp_path / REPORT_FILE).read_bytes().replace(
+        b'"video": "replay.mp4"', b'"video": null')
+
+
+def test_unreachable_keypose_names_keyframe_arm_and_reason(tmp_path):
+    bad = _with_pose(reference_keyframes(LID), 3, "R", (0.0, 0.0, 1.5))
+    with pytest.raises(ProliferationError) as info:
+        inject(LID, bad, tmp_path, video=False)
+    err = info.value
+    assert (err.keyframe, err.arm, err.reason) == (3, "R", "ik_unreachable")
+    assert "keyframe 3" in str(err) and "arm R" in str(err)
+    report = InjectedMotion.load(tmp_path)          # the report is written before raising
+    assert not report.passed and report.issues[0].stage == "reach"
+    assert [(i.keyframe, i.arm) for i in report.issues] == [(3, "R")]
+
+
+def test_colliding_keypose_names_keyframe_arm_and_reason():
+    bad = _with_pose(reference_keyframes(LID), 0, "L", (0.0, 0.0, -0.2))   # fingers through the table
+    motion = inject(LID, bad, None, video=False, raise_on_failure=False)
+    assert not motion.passed
+    first = motion.issues[0]
+    assert (first.stage, first.keyframe, first.arm, first.reason) == ("replay", 0, "L", "collision")
+    assert "table" in first.detail
+
+
+def test_keyframe_count_mismatch_is_refused():
+    kf = reference_keyframes(LID)
+    fewer = kf.model_copy(update={"keyframes": kf.keyframes[:-1]})
+    with pytest.raises(ProliferationError, match="keyframe_count"):
+        inject(LID, fewer, None, video=False)

@@ -1,0 +1,129 @@
+"""SIM(3) equivariance of the BiDP / EquiBot encoder and of the whole policy: rotate, translate and
+scale the cloud (and the proprioception with it) and the features and predicted keyposes
+transform accordingly, to numerical tolerance. DP3 is the control: it is not equivariant, and the
+same check catches that."""
+import numpy as np
+import pytest
+import torch
+
+from dataset_fixtures import small_config, toy_async, write_store
+from yoto_pipeline.dataset.reader import PolicyDataset, open_store
+from yoto_pipeline.policy.actions import actions_to_features
+from yoto_pipeline.policy.blocks.pointnet import SIM3Encoder
+from yoto_pipeline.policy.factory import make_policy, method_config
+from yoto_pipeline.policy.inference import LoadedPolicy
+from yoto_pipeline.policy.rotations import random_rotation
+from yoto_pipeline.spec.models import TrainingProfile
+
+PROFILE = TrainingProfile(epochs=1, batch_size=4, num_points=64)
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return open_store(write_store(tmp_path_factory.mktemp("eq") / "s.zarr", toy_async(), rollouts=3,
+                                  multiplier=1, num_points=64, dense_horizon=16))
+
+
+def _similarity(seed, dtype):
+    rng = np.random.default_rng(seed)
+    Q = torch.tensor(random_rotation(rng), dtype=dtype)
+    lam = float(rng.uniform(0.5, 2.0))
+    t = torch.tensor(rng.uniform(-1, 1, 3), dtype=dtype)
+    return Q, lam, t
+
+
+def _move_state(state, Q, lam, t):
+    st = state.clone().reshape(state.shape[0], 2, 13)
+    st[..., 0:3] = st[..., 0:3] @ Q.T * lam + t
+    st[..., 3:6] = st[..., 3:6] @ Q.T
+    st[..., 6:9] = st[..., 6:9] @ Q.T
+    return st.reshape(state.shape)      # gravity in the TCP frame and opening are invariant
+
+
+def _move_feats(f, Q, lam, t):
+    out = f.clone()
+    out[..., 0:3] = f[..., 0:3] @ Q.T * lam + t
+    out[..., 3:6] = f[..., 3:6] @ Q.T
+    out[..., 6:9] = f[..., 6:9] @ Q.T
+    return out
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
+@pytest.mark.parametrize("knn,frame", [(0, "frozen"), (4, "learned")])
+def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
+    torch.manual_seed(0)
+    enc = SIM3Encoder(hidden=16, layers=4, knn=knn, frame=frame).to(dtype)
+    pts = torch.from_numpy(store.clouds("object")[:3]).to(dtype)
+    Q, lam, t = _similarity(1, dtype)
+    a, b = enc(pts), enc(pts @ Q.T * lam + t)
+    torch.testing.assert_close(b.center, a.center @ Q.T * lam + t, atol=tol, rtol=0)
+    torch.testing.assert_close(b.scale, a.scale * lam, atol=tol, rtol=0)
+    torch.testing.assert_close(b.frame, Q @ a.frame, atol=tol, rtol=0)
+    torch.testing.assert_close(b.vectors, Q @ a.vectors, atol=tol, rtol=0)       # (B, 3, C) rotate
+    torch.testing.assert_close(b.invariant, a.invariant, atol=tol, rtol=0)
+    assert a.invariant.abs().max() > 1e-3                                      # not trivially zero
+    # a proper frame, and the features do not depend on the order of the points
+    torch.testing.assert_close(torch.linalg.det(a.frame), torch.ones(3, dtype=dtype), atol=1e-6, rtol=0)
+    perm = torch.randperm(pts.shape[1], generator=torch.Generator().manual_seed(2))
+    torch.testing.assert_close(enc(pts[:, perm]).invariant, a.invariant, atol=tol * 10, rtol=0)
+
+
+def _policy(store, method):
+    cfg = small_config(method_config(method, "quick", PROFILE, 0))
+    layout = store.info.action_layout(cfg.actions, cfg.arrangement)
+    data = PolicyDataset(store, layout, cfg.observation, cfg.num_points).all()
+    feats = torch.from_numpy(actions_to_features(data["action"].numpy()))
+    torch.manual_seed(0)
+    model = make_policy(cfg, layout)
+    model.fit_normalizer(data["points"], data["state"], feats)
+    # perturb every weight away from its initialization so the check is not on a near-constant net
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+    return model.eval(), cfg, layout, data
+
+
+@pytest.mark.parametrize("method", ["bidp", "equibot"])
+def test_policy_predictions_transform_with_the_cloud(store, method):
+    model, cfg, layout, data = _policy(store, method)
+    pts, st = data["points"][:2], data["state"][:2]
+    Q, lam, t = _similarity(3, torch.float32)
+    out = model.predict(pts, st, torch.Generator().manual_seed(5))
+    moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
+    expect = _move_feats(out, Q, lam, t)
+    torch.testing.assert_close(moved[..., :3], expect[..., :3], atol=2e-5 * lam, rtol=0)
+    torch.testing.assert_close(moved[..., 3:], expect[..., 3:], atol=1e-4, rtol=0)
+    assert out[..., :3].std(dim=1).mean() > 1e-3          # the prediction is not a constant
+
+
+def test_loaded_policy_plan_is_equivariant(store):
+    """Through LoadedPolicy.plan with its TorchScript traces (what evaluation runs), which must also
+    agree with the eager network."""
+    model, cfg, layout, data = _policy(store, "bidp")
+    policy = LoadedPolicy(model, cfg, layout, {"dataset": {"version": "x"}}, trace=True)
+    assert policy.traced
+    cloud, state = store.clouds("object")[1], store.initial_state()[1]
+    Q, lam, t = _similarity(7, torch.float64)
+    Qn, tn = Q.numpy(), t.numpy()
+    a = policy.plan(cloud, state, seed=3)
+    st = _move_state(torch.from_numpy(state[None].astype(np.float64)), Q, lam, t)[0].numpy()
+    b = policy.plan(cloud @ Qn.T * lam + tn, st, seed=3)
+    np.testing.assert_allclose(b.paired[..., :3], a.paired[..., :3] @ Qn.T * lam + tn, atol=1e-4)
+    from scipy.spatial.transform import Rotation
+    Ra = Rotation.from_rotvec(a.paired[..., 3:6].reshape(-1, 3)).as_matrix()
+    Rb = Rotation.from_rotvec(b.paired[..., 3:6].reshape(-1, 3)).as_matrix()
+    np.testing.assert_allclose(Rb, Qn @ Ra, atol=1e-4)
+    np.testing.assert_array_equal(b.paired[..., 6], a.paired[..., 6])
+    model.head._traced = None                      # back to eager execution
+    model.__dict__.pop("_traced_encoder")
+    eager = policy.plan(cloud, state, seed=3)
+    np.testing.assert_allclose(eager.sequence, a.sequence, atol=1e-5)
+
+
+def test_dp3_is_not_equivariant(store):
+    model, cfg, layout, data = _policy(store, "dp3")
+    pts, st = data["points"][:2], data["state"][:2]
+    Q, lam, t = _similarity(3, torch.float32)
+    out = model.predict(pts, st, torch.Generator().manual_seed(5))
+    moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
+    assert (moved[..., :3] - _move_feats(out, Q, lam, t)[..., :3]).abs().max() > 1e-2

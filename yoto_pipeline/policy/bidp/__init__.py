@@ -1,0 +1,1 @@
+"""BiDP: the paper's bimanual diffusion policy (configuration_bidp, modeling_bidp)."""

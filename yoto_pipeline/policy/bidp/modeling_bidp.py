@@ -1,0 +1,156 @@
+"""BiDP (paper Sec. IV-D and appendix): a SIM(3)-equivariant diffusion policy that predicts every
+keypose of the task from the first observation (object-only cloud + proprioception).
+
+Equivariance by canonicalization: the SIM(3) encoder gives the cloud's centroid c, RMS radius s and
+an equivariant rotation R (by default from a small vector-neuron network kept at its seeded
+initialization, see SIM3Encoder). Every vector the network sees or returns is expressed in that
+frame -- R^T (p - c) / s for positions, R^T v for the rotation columns of actions and
+proprioception -- so the U-Net works on invariant numbers, and mapping its output back with R, s,
+c makes the predicted keyposes transform exactly as the cloud does (positions lam Q p + t,
+rotations Q R).
+
+Normalization happens in the frame too: per predicted step and component, the frame-expressed
+vectors are standardized, (v - mu) / (3 sigma). Constants in the frame are invariant, so this keeps
+the equivariance, and it gives each keypose's variation across demonstrations the whole [-1, 1]
+range (one scalar per step, the alternative that needs no frame, leaves the few centimetres a
+keypose moves by at a tenth of the range: on the overfit test it ended 300 steps at 1-2 cm instead
+of 2 mm). Because the frame is
+frozen by default (SIM3Encoder), mu and sigma are fitted once on the whole training set; with a
+learned frame they are running statistics (momentum STATS_MOMENTUM, BatchNorm-style) from that
+fit on. Either way they are buffers, so they travel with the weights and the EMA.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ..actions import ActionLayout
+from ..blocks.pointnet import EquivariantCode, SIM3Encoder
+from ..config import PolicyConfig
+from ..diffusion import DiffusionHead
+from ..modeling import DiffusionPolicy, state_mlp
+
+ARM_STATE = 13
+STATS_MOMENTUM = 0.1
+# 3 sigma maps to 1: DDIM clips predicted samples to [-1, 1]
+SPREAD = 3.0
+# floor of sigma in canonical units (1 = the cloud's RMS radius): a keypose that never moves
+# relative to the objects is not blown up into noise
+MIN_SIGMA = 5e-3
+FIT_CHUNK = 256
+
+
+class BiDPPolicy(DiffusionPolicy):
+    def __init__(self, config: PolicyConfig, layout: ActionLayout):
+        super().__init__(config, layout)
+        enc = config.encoder
+        self.encoder = SIM3Encoder(enc.hidden, enc.layers, enc.knn, enc.frame)
+        self.track_stats = enc.frame == "learned"
+        # invariant features of a centred cloud are small (weighted moments); LayerNorm brings them
+        # to the scale FiLM expects, and is itself invariant
+        self.feature_norm = nn.LayerNorm(self.encoder.invariant_dim)
+        self.state_encoder = state_mlp(config.unet.state_dim)
+        cond_dim = self.encoder.invariant_dim + config.unet.state_dim
+        self.head = DiffusionHead(layout, self.x_dim, cond_dim, config.unet, config.diffusion)
+        S, G = layout.steps, layout.groups
+        self.register_buffer("act_mean", torch.zeros(S, G, 9))
+        self.register_buffer("act_std", torch.ones(S, G, 9))
+        self.register_buffer("state_mean", torch.zeros(2, 9))
+        self.register_buffer("state_std", torch.ones(2, 9))
+        self.register_buffer("opening_mean", torch.zeros(2))
+        self.register_buffer("opening_std", torch.ones(2))
+
+    # ------------------------------------------------------------------ frames
+    @staticmethod
+    def _into(frame: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """R^T v for vectors v (B, ..., 3)."""
+        flat = v.reshape(v.shape[0], -1, 3)
+        return torch.einsum("bij,bni->bnj", frame, flat).reshape(v.shape)
+
+    @staticmethod
+    def _out(frame: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """R v for frame-expressed vectors v (B, ..., 3)."""
+        flat = v.reshape(v.shape[0], -1, 3)
+        return torch.einsum("bij,bnj->bni", frame, flat).reshape(v.shape)
+
+    def _frame_actions(self, feats: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+        """(B, S, G, 10) world features -> (B, S, G, 9) [pos, col1, col2] in the frame (pos / s)."""
+        B, S, G, _ = feats.shape
+        pos = (feats[..., 0:3] - code.center[:, None, None]) / code.scale[:, None, None, None]
+        vecs = torch.stack([pos, feats[..., 3:6], feats[..., 6:9]], dim=-2)     # (B, S, G, 3, 3)
+        return self._into(code.frame, vecs).reshape(B, S, G, 9)
+
+    def _frame_state(self, state: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+        """(B, 26) -> (B, 2, 9) [pos, col1, col2] of each arm's TCP in the frame."""
+        B = state.shape[0]
+        st = state.reshape(B, 2, ARM_STATE)
+        pos = (st[..., 0:3] - code.center[:, None]) / code.scale[:, None, None]
+        vecs = torch.stack([pos, st[..., 3:6], st[..., 6:9]], dim=-2)            # (B, 2, 3, 3)
+        return self._into(code.frame, vecs).reshape(B, 2, 9)
+
+    @torch.no_grad()
+    def _track(self, mean: torch.Tensor, std: torch.Tensor, values: torch.Tensor) -> None:
+        """Running statistics over the batch axis (training only)."""
+        if values.shape[0] < 2:
+            return
+        mean.mul_(1 - STATS_MOMENTUM).add_(values.mean(dim=0), alpha=STATS_MOMENTUM)
+        std.mul_(1 - STATS_MOMENTUM).add_(values.std(dim=0).clamp_min(MIN_SIGMA), alpha=STATS_MOMENTUM)
+
+    def _state_invariant(self, state: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+        B = state.shape[0]
+        vecs = self._frame_state(state, code)
+        if self.training and self.track_stats:
+            self._track(self.state_mean, self.state_std, vecs.detach())
+        vecs = (vecs - self.state_mean) / (SPREAD * self.state_std)
+        st = state.reshape(B, 2, ARM_STATE)
+        # gravity in the TCP frame and the opening are already invariant
+        opening = (st[..., 12:13] - self.opening_mean[None, :, None]) / self.opening_std[None, :, None]
+        return torch.cat([vecs, st[..., 9:12], opening], dim=-1).reshape(B, 2 * ARM_STATE)
+
+    def _encoder_from_outputs(self, out) -> EquivariantCode:
+        return EquivariantCode(*out)
+
+    # ------------------------------------------------------------------ DiffusionPolicy
+    def observe(self, points: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, EquivariantCode]:
+        code = self.encode(points)
+        cond = torch.cat([self.feature_norm(code.invariant),
+                          self.state_encoder(self._state_invariant(state, code))], dim=-1)
+        return cond, code
+
+    def to_x(self, feats: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+        B, S, G, _ = feats.shape
+        v = self._frame_actions(feats, code)
+        if self.training and self.track_stats:
+            self._track(self.act_mean, self.act_std, v.detach())
+        v = (v - self.act_mean) / (SPREAD * self.act_std)
+        grip = 2.0 * feats[..., 9:10] - 1.0
+        return torch.cat([v, grip], dim=-1).reshape(B, S, G * 10)
+
+    def from_x(self, x: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+        B, S = x.shape[:2]
+        G = self.groups
+        x = x.reshape(B, S, G, 10)
+        v = x[..., :9] * (SPREAD * self.act_std) + self.act_mean
+        vecs = self._out(code.frame, v.reshape(B, S, G, 3, 3))
+        pos = vecs[..., 0, :] * code.scale[:, None, None, None] + code.center[:, None, None]
+        grip = (x[..., 9:10] + 1.0) / 2.0
+        return torch.cat([pos, vecs[..., 1, :], vecs[..., 2, :], grip], dim=-1)
+
+    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor) -> None:
+        acts, sts = [], []
+        for i in range(0, points.shape[0], FIT_CHUNK):
+            center, scale, frame = self.encoder.pose(points[i:i + FIT_CHUNK])
+            code = EquivariantCode(center, scale, frame, None, None)  # type: ignore[arg-type]
+            acts.append(self._frame_actions(feats[i:i + FIT_CHUNK], code))
+            sts.append(self._frame_state(state[i:i + FIT_CHUNK], code))
+        a, s = torch.cat(acts), torch.cat(sts)
+        one = a.shape[0] < 2
+        self.act_mean.copy_(a.mean(dim=0))
+        self.act_std.copy_(torch.ones_like(self.act_std) if one else a.std(dim=0).clamp_min(MIN_SIGMA))
+        self.state_mean.copy_(s.mean(dim=0))
+        self.state_std.copy_(torch.ones_like(self.state_std) if one else s.std(dim=0).clamp_min(MIN_SIGMA))
+        op = state.reshape(state.shape[0], 2, ARM_STATE)[..., 12]
+        self.opening_mean.copy_(op.mean(dim=0))
+        std = op.std(dim=0) if op.shape[0] > 1 else torch.zeros(2, device=op.device)
+        # a constant opening (every episode starts open) carries no information: unit scale
+        self.opening_std.copy_(torch.where(std > 1e-4, std, torch.ones_like(std)))

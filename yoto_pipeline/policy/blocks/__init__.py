@@ -1,0 +1,1 @@
+"""Network blocks shared by the policies: vector-neuron layers, point encoders, the FiLM U-Net."""

@@ -1,0 +1,154 @@
+"""Point encoders: the SIM(3)-equivariant vector-neuron PointNet (BiDP, EquiBot) and the DP3 MLP
+PointNet (plain, world frame).
+
+SIM3Encoder canonicalizes the cloud by its centroid c and RMS radius s, so what it computes from
+(x - c) / s is invariant to translation and scale; the vector-neuron backbone is rotation
+equivariant; a learned equivariant frame R (two VN output vectors, Gram-Schmidt) turns the vector
+features into invariant ones (R^T z). Under x -> lam Q x + t: c -> lam Q c + t, s -> lam s,
+R -> Q R, z -> Q z, invariant features unchanged. The policy expresses actions in the same frame
+((p - c) / s, then R^T), which makes the whole policy SIM(3)-equivariant.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..rotations import gram_schmidt
+from .vn import VNLinear, VNLinearLeakyReLU, VNMaxPool, VNRadialLift, vn_mean_pool
+
+
+@dataclass
+class EquivariantCode:
+    """What the SIM(3) encoder says about a batch of clouds."""
+    center: torch.Tensor     # (B, 3) centroid, world
+    scale: torch.Tensor      # (B,) RMS distance to the centroid
+    frame: torch.Tensor      # (B, 3, 3) equivariant rotation, columns are world vectors
+    vectors: torch.Tensor    # (B, 3, C) equivariant features (rotate with the cloud)
+    invariant: torch.Tensor  # (B, 3 C) frame-expressed features (unchanged by similarity transforms)
+
+
+def canonicalize(points: torch.Tensor, eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(B, N, 3) -> centred and scaled cloud, centroid (B, 3), RMS radius (B,)."""
+    center = points.mean(dim=1)
+    rel = points - center[:, None, :]
+    scale = rel.pow(2).sum(-1).mean(dim=1).sqrt().clamp_min(eps)
+    return rel / scale[:, None, None], center, scale
+
+
+def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
+    """(B, N, 3) -> (B, N, k) nearest neighbours (itself excluded); distances are rotation, translation
+    and scale invariant, so the graph is too."""
+    with torch.no_grad():
+        d = torch.cdist(x, x)
+        return d.topk(k + 1, dim=-1, largest=False).indices[..., 1:]
+
+
+class VNPointNet(nn.Module):
+    """layers vector-neuron layers over points. Layer 1 lifts each point by radial gains (knn = 0) or
+    sees its edges [x_j - x_i, x_i] averaged over k neighbours (knn > 0); every later layer sees the
+    point's features beside their mean over the cloud, which is how global shape reaches each point
+    and makes the features depend on more than first moments. Output: (B, 3, C)."""
+
+    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, slope: float = 0.2):
+        super().__init__()
+        if layers < 2:
+            raise ValueError("VNPointNet needs at least 2 layers")
+        self.knn = knn
+        self.first = VNLinearLeakyReLU(2, hidden, slope) if knn else VNRadialLift(hidden)
+        self.rest = nn.ModuleList(VNLinearLeakyReLU(3 * hidden, hidden, slope) for _ in range(layers - 2))
+        self.pools = nn.ModuleList(VNMaxPool(hidden) for _ in range(layers))
+        self.last = VNLinear(3 * hidden, hidden)
+        self.out = VNLinear(2 * hidden, hidden)
+
+    def _context(self, f: torch.Tensor, i: int) -> torch.Tensor:
+        """Each point's features beside the cloud's mean and max-pooled features."""
+        g = torch.cat([vn_mean_pool(f, dim=1), self.pools[i](f)], dim=-1)[:, None]
+        return torch.cat([f, g.expand(-1, f.shape[1], -1, -1)], dim=-1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, N, _ = x.shape
+        if self.knn:
+            idx = knn_indices(x, self.knn)                                   # (B, N, k)
+            nbr = x[torch.arange(B)[:, None, None], idx]                     # (B, N, k, 3)
+            centre = x[:, :, None, :].expand_as(nbr)
+            edges = torch.stack([nbr - centre, centre], dim=-1)              # (B, N, k, 3, 2)
+            f = vn_mean_pool(self.first(edges), dim=2)                       # (B, N, 3, C)
+        else:
+            f = self.first(x)                                                # (B, N, 3, C)
+        for i, layer in enumerate(self.rest):
+            f = layer(self._context(f, i))
+        f = self.last(self._context(f, len(self.rest)))
+        pooled = torch.cat([vn_mean_pool(f, dim=1), self.pools[-1](f)], dim=-1)
+        return self.out(pooled)                                              # (B, 3, C)
+
+
+class SIM3Encoder(nn.Module):
+    """Centroid/scale canonicalization + VN PointNet + equivariant frame.
+
+    frame "frozen": the frame comes from a small VN PointNet of its own that keeps its seeded initial
+    weights -- a fixed, smooth, equivariant function of the cloud. Actions and proprioception are
+    expressed in this frame, so it must not move while the policy learns: with a trained frame
+    every step re-rotates the regression targets, and on the overfit benchmark (tests) the
+    position error after 300 steps was ~1.5x that of the frozen one. frame "learned": the frame
+    head reads the trained features (targets then drift with it; the policy tracks running
+    statistics)."""
+
+    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, frame: str = "frozen", frame_hidden: int = 16):
+        super().__init__()
+        if frame not in ("frozen", "learned"):
+            raise ValueError(f"frame must be 'frozen' or 'learned', got {frame!r}")
+        self.hidden = hidden
+        self.frame_mode = frame
+        self.backbone = VNPointNet(hidden, layers, knn)
+        if frame == "frozen":
+            self.frame_net = VNPointNet(frame_hidden, 3, 0)
+            self.frame_head = VNLinear(frame_hidden, 2)
+            for p in list(self.frame_net.parameters()) + list(self.frame_head.parameters()):
+                p.requires_grad_(False)
+        else:
+            self.frame_net = None
+            self.frame_head = VNLinear(hidden, 2)
+
+    @property
+    def invariant_dim(self) -> int:
+        return 3 * self.hidden
+
+    def _frame(self, x: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        if self.frame_net is not None:
+            with torch.no_grad():
+                f = self.frame_head(self.frame_net(x))                       # (B, 3, 2)
+        else:
+            f = self.frame_head(self.backbone(x) if z is None else z)
+        return gram_schmidt(f[..., 0], f[..., 1])                            # (B, 3, 3)
+
+    def pose(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(center, scale, frame) alone; with the frozen frame this skips the backbone (normalizer fit)."""
+        x, center, scale = canonicalize(points)
+        return center, scale, self._frame(x, None)
+
+    def forward(self, points: torch.Tensor) -> EquivariantCode:
+        x, center, scale = canonicalize(points)
+        z = self.backbone(x)                                                 # (B, 3, C)
+        frame = self._frame(x, z)
+        inv = torch.einsum("bij,bic->bjc", frame, z).reshape(z.shape[0], -1)
+        return EquivariantCode(center, scale, frame, z, inv)
+
+
+class MLPPointNet(nn.Module):
+    """DP3's encoder: a per-point MLP with LayerNorm, max-pooled, projected to out_dim; world frame."""
+
+    def __init__(self, widths: tuple[int, ...] = (64, 128, 256), out_dim: int = 64):
+        super().__init__()
+        layers: list[nn.Module] = []
+        cin = 3
+        for w in widths:
+            layers += [nn.Linear(cin, w), nn.LayerNorm(w), nn.ReLU()]
+            cin = w
+        self.mlp = nn.Sequential(*layers)
+        self.proj = nn.Sequential(nn.Linear(cin, out_dim), nn.LayerNorm(out_dim))
+        self.out_dim = out_dim
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return self.proj(self.mlp(points).max(dim=1).values)

@@ -1,0 +1,48 @@
+"""Point-cloud subsampling shared by the dataset reader (training) and the loaded policy (inference)."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def farthest_point_indices(points: torch.Tensor, count: int) -> torch.Tensor:
+    """(B, P, 3) -> (B, count) indices of a farthest-point sample that starts at point 0.
+
+    Deterministic (no random start) and invariant to rotating, translating or uniformly scaling the
+    cloud, up to exact distance ties, so the equivariant policy sees the same points after a
+    similarity transform of its input."""
+    if points.ndim != 3 or points.shape[-1] != 3:
+        raise ValueError(f"points must be (B, P, 3), got {tuple(points.shape)}")
+    B, P, _ = points.shape
+    if count > P:
+        raise ValueError(f"cannot sample {count} points from a cloud of {P}")
+    if count == P:
+        return torch.arange(P).expand(B, P).clone()
+    pts = points.to(torch.float64)
+    chosen = torch.zeros(B, count, dtype=torch.long)
+    dist = torch.full((B, P), float("inf"), dtype=torch.float64)
+    last = torch.zeros(B, dtype=torch.long)
+    rows = torch.arange(B)
+    for i in range(1, count):
+        d = ((pts - pts[rows, last][:, None, :]) ** 2).sum(-1)
+        dist = torch.minimum(dist, d)
+        last = dist.argmax(dim=1)
+        chosen[:, i] = last
+    return chosen
+
+
+def subsample(points: np.ndarray, count: int, chunk: int = 512) -> np.ndarray:
+    """(E, P, 3) or (P, 3) numpy clouds -> the same with `count` farthest-point-sampled points."""
+    arr = np.asarray(points, dtype=np.float32)
+    single = arr.ndim == 2
+    if single:
+        arr = arr[None]
+    if arr.shape[1] == count:
+        out = arr.copy()
+    else:
+        out = np.empty((arr.shape[0], count, 3), dtype=np.float32)
+        for s in range(0, arr.shape[0], chunk):
+            block = torch.from_numpy(arr[s:s + chunk])
+            idx = farthest_point_indices(block, count)
+            out[s:s + chunk] = torch.gather(block, 1, idx[..., None].expand(-1, -1, 3)).numpy()
+    return out[0] if single else out

@@ -1,0 +1,527 @@
+"""Robot action injection (paper Sec. IV-B3): keyframes -> verified keyposes of the two arms.
+
+inject(task, keyframes, out_dir) takes any Keyframes (extracted from the video, or the
+reference of reference.py) and
+
+1. maps every keypose from the left-camera frame into the world with the hand-eye transform
+   T_world_camera (the workcell camera's calibration unless given) and from there into each arm's
+   base frame (its mount); keyframes without camera poses use their world poses;
+2. splits the sequence per arm by the motion mask (paper Eq. 2): in a strictly asynchronous task
+   an arm executes only the keyframes where it moves and the holding keyposes are dropped
+   (K = |A^L| + |A^R|); in a synchronous task both arms execute every keyframe;
+3. anchors each keypose on a frame of the object it is tied to (anchor_frames): the frame a
+   later rollout or augmentation moves the keypose with;
+4. checks reachability: IK of every keypose each arm executes, chained from the previous
+   solution; every unreachable keypose is reported (keyframe index, arm, reason) and the replay
+   is not started;
+5. replays the whole sequence in simulation (motion.executor: IK branches, ruckig, collision
+   checks along every move, friction grasps) at the teaching placement, scoring every substep at
+   its end keyframe CALVIN-style (world.predicates); an execution failure (collision, IK,
+   trajectory) names its keyframe index, arm and reason, a failed substep its end keyframe;
+6. writes injected_motion.json (InjectedMotion) and replay.mp4 into out_dir.
+
+A failed injection writes its report and raises ProliferationError naming the first problem
+(raise_on_failure=False returns the failed InjectedMotion instead).
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable, Literal
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..artifacts import atomic_write_text
+from ..keyframes.model import Keyframes
+from ..motion.executor import BimanualExecutor, ExecutionResult
+from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
+from ..oracle import teaching_instances
+from ..spec.loader import LoadedTask
+from ..world.camera import calibration
+from ..world.predicates import SubstepTracker
+from ..world.render import SceneRenderer
+from ..world.robot import ARMS, mount_transform
+from ..world.scene import Scene, build_scene
+from . import ProliferationError
+
+SCHEMA = "yoto.injected_motion/1"
+REPORT_FILE = "injected_motion.json"
+VIDEO_FILE = "replay.mp4"
+WORLD = "world"
+# An arm-camera disagreement above this between a keyframe's stored world pose and its camera pose
+# mapped through T_world_camera means the keyframes were made with another calibration.
+CALIBRATION_MISMATCH_M = 1e-3
+# A carried object's keypose this much below the grasp's height counts as setting it down (anchor_frames).
+GRASP_HEIGHT_TOL_M = 0.005
+
+Mat4 = list[list[float]]
+
+
+def mat(T: np.ndarray) -> Mat4:
+    return [[float(round(v, 10)) for v in row] for row in np.asarray(T, float)]
+
+
+def arr(T: Mat4) -> np.ndarray:
+    return np.asarray(T, float)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class InjectedKeypose(_Model):
+    """One arm at one keyframe, as injected."""
+    keyframe: int
+    arm: Literal["L", "R"]
+    moved: bool = Field(description="motion mask: the arm moves into this keyframe")
+    executed: bool = Field(description="the arm executes this keypose (Eq. 2 split)")
+    grip: Literal["open", "closed"]
+    tied_object: str | None
+    held_object: str | None
+    anchor: str = Field(description="frame the keypose moves with when objects move ('world': none)")
+    T_world: Mat4 = Field(description="TCP pose, world frame")
+    T_base: Mat4 = Field(description="TCP pose in the arm's base frame")
+    q: list[float] | None = Field(None, description="joint solution the replay commanded (rad)")
+    jaw_flipped: bool = False
+    tcp_position_error_mm: float | None = None
+    tcp_rotation_error_deg: float | None = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        return arr(self.T_world)
+
+
+class KeyposeIssue(_Model):
+    """A problem of one keypose (or of a substep ending at a keyframe)."""
+    stage: Literal["reach", "replay", "substep"]
+    keyframe: int = Field(description="0-based keyframe index")
+    arm: str
+    reason: str
+    detail: str
+
+    def describe(self) -> str:
+        return f"keyframe {self.keyframe}, arm {self.arm}: {self.reason} ({self.stage}): {self.detail}"
+
+
+class SubstepReport(_Model):
+    name: str
+    end_keyframe: int = Field(description="1-based, as in the spec")
+    passed: bool
+    detail: str
+    evaluated: bool = True
+
+
+class InjectedMotion(_Model):
+    """The injected_motion asset."""
+    schema_: Literal["yoto.injected_motion/1"] = Field(SCHEMA, alias="schema")
+    task: str
+    synchronous: bool
+    keyframe_count: int
+    motion_mask: list[tuple[int, int]]
+    split: dict[str, list[int]] = Field(description="per arm, the keyframes it executes (paper Eq. 2)")
+    mixed_keyframes: list[int] = Field(default_factory=list,
+                                       description="keyframes of an asynchronous task where both arms move")
+    T_world_camera: Mat4
+    T_world_base: dict[str, Mat4]
+    instances: dict[str, str] = Field(description="instances of the scene the keyframes were taken in")
+    placement: dict[str, tuple[float, float, float]] = Field(description="object -> (x, y, yaw_deg) of that scene")
+    anchors: dict[str, Mat4] = Field(description="world pose of every anchor frame in that scene's initial state")
+    home_tcp: dict[str, Mat4]
+    keyposes: list[dict[str, InjectedKeypose]]
+    issues: list[KeyposeIssue] = Field(default_factory=list)
+    substeps: list[SubstepReport] = Field(default_factory=list)
+    replay: dict = Field(default_factory=dict)
+    passed: bool
+    video: str | None = None
+    diagnostics: dict = Field(default_factory=dict)
+    timings: dict = Field(default_factory=dict, description="wall seconds (not saved: they vary)")
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    # ------------------------------------------------------------------ views
+    @property
+    def substeps_passed(self) -> int:
+        n = 0
+        for s in self.substeps:
+            if not s.passed:
+                break
+            n += 1
+        return n
+
+    def summary(self) -> str:
+        head = (f"{self.task}: {self.keyframe_count} keyframes, split L {len(self.split['L'])} / "
+                f"R {len(self.split['R'])}, substeps {self.substeps_passed}/{len(self.substeps)}")
+        return head + ("" if self.passed else f"; FAILED: {self.issues[0].describe()}" if self.issues else "; FAILED")
+
+    def arm_trajectory(self, arm: str) -> list[InjectedKeypose]:
+        """The paper's A^L or A^R: the keyposes the arm executes, in keyframe order (T_base in its
+        base frame, q the joint solution)."""
+        return [self.keyposes[k][arm] for k in self.split[arm]]
+
+    def world_poses(self) -> np.ndarray:
+        """(K, 2, 4, 4) TCP poses of both arms (L, R) at every keyframe."""
+        return np.stack([np.stack([kp[a].pose for a in ARMS]) for kp in self.keyposes])
+
+    def bimanual_keyframes(self, poses: np.ndarray | None = None) -> list[BimanualKeyframe]:
+        """The executed sequence: per keyframe, targets for the arms of the Eq. 2 split (poses: an
+        edited (K, 2, 4, 4) array, default the injected world poses)."""
+        P = self.world_poses() if poses is None else np.asarray(poses, float)
+        out = []
+        for k, kp in enumerate(self.keyposes):
+            targets = {}
+            for i, a in enumerate(ARMS):
+                if kp[a].executed:
+                    targets[a] = ArmTarget(P[k, i].copy(), kp[a].grip, anchor_object(kp[a].anchor), kp[a].anchor)
+            out.append(BimanualKeyframe(k, targets))
+        return out
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, out_dir: str | Path) -> Path:
+        return atomic_write_text(Path(out_dir) / REPORT_FILE,
+                                 self.model_dump_json(by_alias=True, indent=1, exclude={"timings"}))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "InjectedMotion":
+        p = Path(path)
+        file = p / REPORT_FILE if p.is_dir() else p
+        try:
+            data = json.loads(file.read_text())
+        except (OSError, ValueError) as exc:
+            raise ProliferationError(f"{file}: cannot read the injected motion ({exc})", reason="io") from exc
+        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+            raise ProliferationError(f"{file}: not a {SCHEMA} file", reason="io")
+        return cls.model_validate(data)
+
+
+# --------------------------------------------------------------------------- pieces
+
+def anchor_object(frame: str) -> str | None:
+    """The object an anchor frame belongs to (what the executor lets the fingers touch), None for the world."""
+    return None if frame == WORLD else frame.split("/", 1)[0]
+
+
+def split_by_mask(mask: list[tuple[int, int]], synchronous: bool) -> tuple[dict[str, list[int]], list[int]]:
+    """Paper Eq. 2. Asynchronous: A^L = {k | C^L=1, C^R=0}, A^R = {k | C^L=0, C^R=1}; a keyframe
+    where both move (which the paper does not consider) goes to both and is listed as mixed.
+    Synchronous: both arms execute every keyframe."""
+    K = len(mask)
+    if synchronous:
+        return {"L": list(range(K)), "R": list(range(K))}, []
+    split = {a: [k for k, m in enumerate(mask) if m[i]] for i, a in enumerate(ARMS)}
+    mixed = [k for k, m in enumerate(mask) if m[0] and m[1]]
+    return split, mixed
+
+
+def camera_to_world(keyframes: Keyframes, T_world_camera: np.ndarray) -> tuple[np.ndarray, float]:
+    """(K, 2, 4, 4) world TCP poses from the keyframes' camera-frame poses through the hand-eye
+    transform (world poses where a keypose has none), and the largest disagreement (m) with the
+    keyframes' own world positions."""
+    K = keyframes.count
+    out = np.zeros((K, 2, 4, 4))
+    worst = 0.0
+    for k, kf in enumerate(keyframes.keyframes):
+        for i, a in enumerate(ARMS):
+            kp = kf.poses[a]
+            if kp.position_camera is not None and kp.rotation_camera is not None:
+                Tc = np.eye(4)
+                Tc[:3, :3], Tc[:3, 3] = kp.rotation_camera, kp.position_camera
+                T = T_world_camera @ Tc
+                worst = max(worst, float(np.linalg.norm(T[:3, 3] - np.asarray(kp.position))))
+            else:
+                T = kp.pose
+            # re-orthonormalize: 9-digit JSON rounding leaves rotations a few 1e-9 off
+            u, _, vt = np.linalg.svd(T[:3, :3])
+            T[:3, :3] = u @ vt
+            out[k, i] = T
+    return out, worst
+
+
+def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.ndarray],
+                  object_names: list[str], where: str = "") -> list[dict[str, str]]:
+    """Per keyframe and arm, the frame the keypose moves with when objects move or change instance.
+
+    The keypose's tie is its tied_object, else the object it holds (a pose without either stays
+    in the world). The frame is the one the keyframes name in diagnostics["tied_frames"] (the
+    reference keyframes know it). Perception names objects, not frames; then:
+
+    - an arm carrying the object it is tied to, at or above the height where it grasped it
+      (lifting, holding out, pouring), keeps the frame it grasped it by: the carried object moves
+      as the grasp does (a taller bottle is held out as high above its grasp as the teaching's);
+    - otherwise (approaching, grasping, pressing, setting a carried object down lower than it was
+      grasped) the frame of the tied object nearest to the TCP in the keyframes' scene: a grasp
+      follows the part it closes on, a put-down the place on the table it returns to.
+    """
+    given = keyframes.diagnostics.get("tied_frames") if isinstance(keyframes.diagnostics, dict) else None
+    if given is not None and len(given) != keyframes.count:
+        raise ProliferationError(f"{where}: diagnostics.tied_frames has {len(given)} entries for "
+                                 f"{keyframes.count} keyframes", reason="invalid_keyframes")
+    # arm -> (object, frame, TCP height) of the grasp it holds
+    grasp: dict[str, tuple[str, str, float] | None] = {a: None for a in ARMS}
+    out = []
+    for k, kf in enumerate(keyframes.keyframes):
+        row = {}
+        for i, a in enumerate(ARMS):
+            kp = kf.poses[a]
+            tie = kp.tied_object or kp.held_object
+            if tie is not None and tie not in object_names:
+                raise ProliferationError(f"{where}: tied to {tie!r}, which is not an object of the task "
+                                         f"({object_names})", keyframe=k, arm=a, reason="unknown_object")
+            p = poses[k, i, :3, 3]
+            named = given[k].get(a) if given is not None else None
+            if tie is None:
+                frame = WORLD
+            elif named is not None and (named == WORLD or (named.split("/", 1)[0] == tie and named in frames)):
+                frame = named
+            elif (grasp[a] is not None and grasp[a][0] == tie and kp.held_object == tie
+                  and p[2] >= grasp[a][2] - GRASP_HEIGHT_TOL_M):
+                frame = grasp[a][1]
+            else:
+                cands = [f for f in frames if f.split("/", 1)[0] == tie]
+                frame = min(cands, key=lambda f: (float(np.linalg.norm(frames[f][:3, 3] - p)), f))
+            row[a] = frame
+            if kp.grip == "closed" and kp.held_object is None and tie is not None:
+                grasp[a] = (tie, frame, float(p[2]))   # closing on the object now
+            elif kp.grip == "open":
+                grasp[a] = None
+        out.append(row)
+    return out
+
+
+def reach_issues(executor: BimanualExecutor, poses: np.ndarray, split: dict[str, list[int]],
+                 home: dict[str, np.ndarray]) -> tuple[list[KeyposeIssue], dict[str, dict[int, np.ndarray]]]:
+    """IK of every executed keypose, per arm chained from the previous solution (home first); a
+    keypose that no seed reaches is an issue (all of them are listed, not only the first)."""
+    issues: list[KeyposeIssue] = []
+    solved: dict[str, dict[int, np.ndarray]] = {a: {} for a in ARMS}
+    for i, a in enumerate(ARMS):
+        q = home[a]
+        for k in split[a]:
+            res, _, _ = executor.solve_target(k, a, poses[k, i], q)
+            if not res.success:
+                issues.append(KeyposeIssue(stage="reach", keyframe=k, arm=a, reason=f"ik_{res.reason}",
+                                           detail=f"TCP at {np.round(poses[k, i, :3, 3], 3).tolist()} m: "
+                                                  f"{res.describe()}"))
+                continue
+            q = res.q
+            solved[a][k] = q
+    return issues, solved
+
+
+# --------------------------------------------------------------------------- video
+
+class VideoRecorder:
+    """Frames of the left camera at a reduced size, written as an H.264 mp4 (atomically)."""
+
+    def __init__(self, scene: Scene, width: int = 320, height: int = 240):
+        self.renderer = SceneRenderer(scene.model, min(width, scene.task.workcell.camera.width),
+                                      min(height, scene.task.workcell.camera.height))
+        self.frames: list[np.ndarray] = []
+
+    def __call__(self, step: int, data: mujoco.MjData) -> None:
+        self.frames.append(self.renderer.rgb(data, "left"))
+
+    def write(self, path: Path, fps: float) -> Path | None:
+        self.renderer.close()
+        if not self.frames:
+            return None
+        import imageio_ffmpeg
+
+        h, w = self.frames[0].shape[:2]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".mp4")
+        os.close(fd)
+        try:
+            gen = imageio_ffmpeg.write_frames(tmp, (w, h), fps=fps, codec="libx264", pix_fmt_in="rgb24",
+                                              pix_fmt_out="yuv420p", macro_block_size=1, ffmpeg_log_level="error",
+                                              output_params=["-crf", "28", "-preset", "veryfast", "-threads", "1",
+                                                             "-fflags", "+bitexact", "-flags:v", "+bitexact",
+                                                             "-map_metadata", "-1"])
+            gen.send(None)
+            for f in self.frames:
+                gen.send(np.ascontiguousarray(f))
+            gen.close()
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+# --------------------------------------------------------------------------- scored execution
+
+def execute_scored(task: LoadedTask, scene: Scene, keyframes: list[BimanualKeyframe], data: mujoco.MjData,
+                   *, on_frame: Callable | None = None, frame_every: int = 0,
+                   on_keyframe: Callable[[int, mujoco.MjData], None] | None = None,
+                   executor: BimanualExecutor | None = None) -> tuple[ExecutionResult, list[SubstepReport]]:
+    """Execute a keyframe sequence and score every substep at its end keyframe, CALVIN-style (the
+    run stops at the first failed substep), as the oracle does. on_keyframe(k, data) is called
+    after keyframe k settled, before scoring."""
+    spec = task.spec
+    tracker = SubstepTracker(scene, data)
+    executor = executor or BimanualExecutor(scene)
+    by_keyframe: dict[int, list[int]] = {}
+    for i, sub in enumerate(spec.substeps):
+        by_keyframe.setdefault(sub.end_keyframe - 1, []).append(i)
+    outcomes: dict[int, SubstepReport] = {}
+
+    def _on_keyframe(k: int, d: mujoco.MjData) -> bool:
+        if on_keyframe is not None:
+            on_keyframe(k, d)
+        for i in by_keyframe.get(k, []):
+            sub = spec.substeps[i]
+            r = tracker.evaluate(sub, d)
+            outcomes[i] = SubstepReport(name=sub.name, end_keyframe=sub.end_keyframe, passed=bool(r.passed),
+                                        detail=str(r.detail))
+            if not r.passed:
+                return True
+        return False
+
+    result = executor.run(keyframes, data, on_keyframe=_on_keyframe, on_frame=on_frame, frame_every=frame_every)
+    reason = "; ".join(str(f) for f in result.failures[:2]) or (
+        "stopped after an earlier substep failed" if result.stopped_by_callback else "not reached")
+    subs = [outcomes.get(i) or SubstepReport(name=s.name, end_keyframe=s.end_keyframe, passed=False,
+                                             detail=f"not evaluated: {reason}", evaluated=False)
+            for i, s in enumerate(spec.substeps)]
+    return result, subs
+
+
+def execution_issues(result: ExecutionResult, substeps: list[SubstepReport],
+                     spec_substeps) -> list[KeyposeIssue]:
+    """Issues of a replay: the executor's failures (keyframe, arm, reason), then the first failed
+    substep (at its end keyframe, for the substep's arm)."""
+    out = [KeyposeIssue(stage="replay", keyframe=f.keyframe, arm=f.arm, reason=f.reason, detail=f.detail)
+           for f in result.failures]
+    for s, sub in zip(substeps, spec_substeps):
+        if s.evaluated and not s.passed:
+            out.append(KeyposeIssue(stage="substep", keyframe=s.end_keyframe - 1, arm=sub.arm,
+                                    reason="substep_failed", detail=s.detail))
+            break
+    return out
+
+
+# --------------------------------------------------------------------------- the stage
+
+def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = None, *,
+           T_world_camera: np.ndarray | None = None, instances: dict[str, str] | None = None,
+           video: bool = True, raise_on_failure: bool = True) -> InjectedMotion:
+    """Inject keyframes into the two arms and verify them by a simulated replay (module docstring).
+
+    instances: the object instances of the scene the keyframes were taken in (default: the ones the
+    keyframes' diagnostics name, else the teaching instances); the scene stands at the teaching
+    placement. T_world_camera: the hand-eye transform (default: the workcell camera's)."""
+    spec, cell = task.spec, task.workcell
+    where = str(task.path)
+    t_start = time.perf_counter()
+    if keyframes.task != spec.name:
+        raise ProliferationError(f"{where}: the keyframes are of task {keyframes.task!r}", task=spec.name,
+                                 reason="invalid_keyframes")
+    if keyframes.synchronous != spec.synchronous:
+        raise ProliferationError(f"{where}: the keyframes say synchronous={keyframes.synchronous}, the task "
+                                 f"file {spec.synchronous}", task=spec.name, reason="invalid_keyframes")
+    if keyframes.count != spec.keyframes.count:
+        raise ProliferationError(f"{where}: {keyframes.count} keyframes, but the task's substeps end at keyframes "
+                                 f"of its {spec.keyframes.count}-keyframe teaching (keyframes.count); the "
+                                 f"substeps cannot be scored", task=spec.name, reason="keyframe_count")
+    diag_inst = keyframes.diagnostics.get("instances") if isinstance(keyframes.diagnostics, dict) else None
+    chosen = {**teaching_instances(spec), **(diag_inst or {}), **(instances or {})}
+    T_wc = calibration(cell.camera).T_world_camera if T_world_camera is None else np.asarray(T_world_camera, float)
+    T_wb = {a: mount_transform(cell.arms[a]) for a in ARMS}
+
+    poses, mismatch = camera_to_world(keyframes, T_wc)
+    mask = [tuple(m) for m in keyframes.motion_mask]
+    split, mixed = split_by_mask(mask, spec.synchronous)
+
+    scene = build_scene(task, chosen)
+    frames = scene_frames(scene)
+    anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where)
+    used = sorted({f for row in anchors for f in row.values() if f != WORLD})
+    executor = BimanualExecutor(scene)
+    home_q = scene.home_q
+    home_tcp = {a: executor.solvers[a].fk(home_q[a]) for a in ARMS}
+
+    issues, _ = reach_issues(executor, poses, split, home_q)
+    substeps: list[SubstepReport] = []
+    replay: dict = {}
+    reports: dict[int, object] = {}
+    video_name = None
+    if not issues:
+        data = scene.make_data()
+        recorder = VideoRecorder(scene) if video and out_dir is not None else None
+        frame_every = max(1, int(round(0.2 / scene.model.opt.timestep)))
+        result, substeps = execute_scored(task, scene, bimanual(poses, keyframes, anchors, split), data,
+                                          on_frame=recorder, frame_every=frame_every if recorder else 0,
+                                          executor=executor)
+        issues = execution_issues(result, substeps, spec.substeps)
+        reports = {r.index: r for r in result.keyframes}
+        replay = {"keyframes_executed": len(result.keyframes), "completed": result.completed,
+                  "sim_s": round(result.sim_time_s, 3), "sim_steps": int(result.sim_steps),
+                  "methods": [r.method for r in result.keyframes]}
+        if recorder is not None:
+            if recorder.write(Path(out_dir) / VIDEO_FILE, fps=10.0) is not None:
+                video_name = VIDEO_FILE
+    passed = not issues and bool(substeps) and all(s.passed for s in substeps)
+
+    rows = []
+    for k, kf in enumerate(keyframes.keyframes):
+        row = {}
+        for i, a in enumerate(ARMS):
+            kp = kf.poses[a]
+            rep = reports.get(k)
+            q = getattr(rep, "q_target", {}).get(a) if rep is not None else None
+            ep = getattr(rep, "tcp_position_error_m", {}).get(a) if rep is not None else None
+            er = getattr(rep, "tcp_rotation_error_deg", {}).get(a) if rep is not None else None
+            row[a] = InjectedKeypose(
+                keyframe=k, arm=a, moved=kp.moved, executed=k in split[a], grip=kp.grip,
+                tied_object=kp.tied_object, held_object=kp.held_object, anchor=anchors[k][a],
+                T_world=mat(poses[k, i]), T_base=mat(np.linalg.inv(T_wb[a]) @ poses[k, i]),
+                q=None if q is None else [float(round(v, 10)) for v in q],
+                jaw_flipped=bool(getattr(rep, "jaw_flipped", {}).get(a, False)) if rep is not None else False,
+                tcp_position_error_mm=None if ep is None else round(float(ep) * 1e3, 4),
+                tcp_rotation_error_deg=None if er is None else round(float(er), 4))
+        rows.append(row)
+    motion = InjectedMotion(
+        task=spec.name, synchronous=spec.synchronous, keyframe_count=keyframes.count, motion_mask=mask,
+        split=split, mixed_keyframes=mixed, T_world_camera=mat(T_wc), T_world_base={a: mat(T_wb[a]) for a in ARMS},
+        instances=chosen, placement={n: (float(p.xy[0]), float(p.xy[1]), float(p.yaw_deg))
+                                     for n, p in scene.poses.items()},
+        anchors={f: mat(frames[f]) for f in used}, home_tcp={a: mat(home_tcp[a]) for a in ARMS},
+        keyposes=rows, issues=issues, substeps=substeps, replay=replay, passed=passed, video=video_name,
+        diagnostics={"keyframes_source": keyframes.diagnostics.get("source", "perception")
+                     if isinstance(keyframes.diagnostics, dict) else "perception",
+                     "camera_world_mismatch_m": round(mismatch, 6),
+                     "calibration_consistent": mismatch <= CALIBRATION_MISMATCH_M},
+        timings={"wall_s": round(time.perf_counter() - t_start, 3)})
+    if out_dir is not None:
+        motion.save(out_dir)
+    if not passed and raise_on_failure:
+        first = issues[0] if issues else None
+        listed = "; ".join(i.describe() for i in issues[:6]) or "no substep was scored"
+        raise ProliferationError(f"{where}: the injected motion fails ({len(issues)} issue(s)): {listed}",
+                                 task=spec.name, keyframe=first.keyframe if first else None,
+                                 arm=first.arm if first else None, reason=first.reason if first else "replay")
+    return motion
+
+
+def bimanual(poses: np.ndarray, keyframes: Keyframes, anchors: list[dict[str, str]],
+             split: dict[str, list[int]]) -> list[BimanualKeyframe]:
+    """The executed sequence: per keyframe, targets for the arms of the split."""
+    out = []
+    for k, kf in enumerate(keyframes.keyframes):
+        targets = {}
+        for i, a in enumerate(ARMS):
+            if k in split[a]:
+                frame = anchors[k][a]
+                targets[a] = ArmTarget(poses[k, i].copy(), kf.poses[a].grip, anchor_object(frame), frame)
+        out.append(BimanualKeyframe(k, targets, kf.time_s))
+    return out
+
+
+__all__ = ["InjectedKeypose", "InjectedMotion", "KeyposeIssue", "SubstepReport", "VideoRecorder", "anchor_frames",
+           "anchor_object", "bimanual", "camera_to_world", "execute_scored", "execution_issues", "inject", "reach_issues",
+           "split_by_mask", "REPORT_FILE", "VIDEO_FILE", "SCHEMA", "WORLD"]
