@@ -236,7 +236,8 @@ def test_materialize_video_stages_through_keyframes(tmp_path, monkeypatch):
     monkeypatch.setenv("YOTO_RUNS", str(tmp_path / "runs"))
     defs = build_definitions(folder)
     result = dg.materialize([*defs.assets, *defs.asset_checks], resources=defs.resources,
-                            instance=dg.DagsterInstance.ephemeral(), selection=dg.AssetSelection.groups("pick_box"))
+                            instance=dg.DagsterInstance.ephemeral(),
+                            selection=[dg.AssetKey(["pick_box", a]) for a in ("raw_video", "hand_tracks", "keyframes")])
     assert result.success
     task_dir = tmp_path / "runs" / "pick_box"
     for rel in ("raw_video/left.mp4", "raw_video/right.mp4", "raw_video/calibration.json",
