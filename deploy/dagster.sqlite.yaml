@@ -7,6 +7,10 @@ telemetry:
 concurrency:
   runs:
     max_concurrent_runs: 1
+  # the "simulation" (raw_video, injected_motion, rollouts) and "training" (checkpoint) pools: one
+  # op of each pool at a time across all runs, so two rollouts never share the 2 cores
+  pools:
+    default_limit: 1
 # No "join the community" dialog over the UI of a fresh local instance.
 nux:
   enabled: false
