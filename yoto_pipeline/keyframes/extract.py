@@ -75,6 +75,10 @@ class ExtractionConfig:
     arrival_ratio: float = 0.1         # a motion has arrived once its activity falls below this x its peak
     pose_window_s: float = 0.4         # keypose averaging and step windows (within the pauses)
     grip_min_run_s: float = 0.15       # shorter open/closed runs are flicker
+    grip_settle_s: float = 0.3         # a motion starting this soon after a grip change...
+    grip_settle_max_s: float = 0.6     # ...shorter than this,
+    grip_settle_max_m: float = 0.03    # moving less than this
+    grip_settle_max_deg: float = 12.0  # and turning less than this is the fingers settling, no arrival
     grip_absorb_before_s: float = 0.6  # a grip change this long before an arrival belongs to it
     densify: bool = True
     densify_path_m: float = 0.30       # synchronous tasks: at most this much hand path between keyframes
@@ -406,6 +410,28 @@ def _next_start(motions: list[Motion], frame: int, n: int) -> int:
     return min(later) if later else n
 
 
+def drop_grip_settling(segments: list[Motion], movers: list[HandMotion], fps: float,
+                       cfg: ExtractionConfig) -> list[Motion]:
+    """Without the small motions a hand makes while its fingers close or open (the tracked centre
+    shifts as the fingers move; the hand itself stays): a motion that starts within grip_settle_s
+    of a grip change of one of its hands (or has one in it), lasts under grip_settle_max_s and moves under
+    grip_settle_max_m and grip_settle_max_deg is no arrival of its own."""
+    window = int(round(cfg.grip_settle_s * fps))
+    changes = [f for m in movers for f, _ in _grip_changes(m)]
+    out = []
+    for seg in segments:
+        near = any(seg.start - window <= f <= seg.end + window for f in changes)
+        short = (seg.end - seg.start) / fps < cfg.grip_settle_max_s
+        if near and short:
+            moved = max(float(np.linalg.norm(m.med_position[seg.end] - m.med_position[seg.start])) for m in movers)
+            turned = max(float(np.degrees((Rotation.from_quat(m.med_quat[seg.end]).inv()
+                                           * Rotation.from_quat(m.med_quat[seg.start])).magnitude())) for m in movers)
+            if moved < cfg.grip_settle_max_m and turned < cfg.grip_settle_max_deg:
+                continue
+        out.append(seg)
+    return out
+
+
 def _grip_changes(m: HandMotion) -> list[tuple[int, int]]:
     """(frame, new state) of every debounced grip change."""
     return [(int(f) + 1, int(m.grip[f + 1])) for f in np.flatnonzero(np.diff(m.grip))]
@@ -560,14 +586,15 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
         wr = motions["R"].valid.astype(float) + 1e-3
         joint = (wl * motions["L"].activity + wr * motions["R"].activity) / (wl + wr)
         movers = [motions["L"], motions["R"]]
-        segs["LR"] = motion_segments(joint, fps, cfg, movers=movers)
+        segs["LR"] = drop_grip_settling(motion_segments(joint, fps, cfg, movers=movers), movers, fps, cfg)
         if cfg.hidden_steps:
             segs["LR"] = sorted(segs["LR"] + hidden_steps(movers, segs["LR"], n, fps, cfg), key=lambda m: m.end)
         cands = [_Candidate(s.end, "LR", ["pause"]) for s in segs["LR"]]
     else:
         cands = []
         for h in HANDS:
-            segs[h] = motion_segments(motions[h].activity, fps, cfg, movers=[motions[h]])
+            segs[h] = drop_grip_settling(motion_segments(motions[h].activity, fps, cfg, movers=[motions[h]]),
+                                         [motions[h]], fps, cfg)
 
             cands += [_Candidate(s.end, h, ["pause"]) for s in segs[h]]
         cands.sort(key=lambda c: (c.frame, c.arms))
