@@ -74,7 +74,7 @@ class ExtractionConfig:
     valley_ratio: float = 0.25         # a speed minimum below this fraction of both peaks splits a motion
     arrival_ratio: float = 0.1         # a motion has arrived once its activity falls below this x its peak
     pose_window_s: float = 0.4         # keypose averaging and step windows (within the pauses)
-    grip_min_run_s: float = 0.15       # shorter open/closed runs are flicker
+    grip_min_run_s: float = 0.35       # shorter open/closed runs are flicker
     grip_settle_s: float = 0.3         # a motion starting this soon after a grip change...
     grip_settle_max_s: float = 0.6     # ...shorter than this,
     grip_settle_max_m: float = 0.03    # moving less than this
@@ -83,6 +83,7 @@ class ExtractionConfig:
     densify: bool = True
     densify_path_m: float = 0.30       # synchronous tasks: at most this much hand path between keyframes
     densify_rotation_deg: float = 120.0
+    densify_sample_s: float = 0.25
     grasp_distance_m: float = 0.06     # a closing hand grasps the nearest object within this distance
     lifted_m: float = 0.015            # an object whose lowest point is this high is carried in the air
     max_object_points: int = 1500
@@ -445,7 +446,11 @@ def _chordal_mean(quats: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
-def _densify(cands: list[_Candidate], motions: dict[str, HandMotion], cfg: ExtractionConfig) -> list[_Candidate]:
+def _densify(cands: list[_Candidate], motions: dict[str, HandMotion], cfg: ExtractionConfig,
+             fps: float) -> list[_Candidate]:
+    # the path is measured between samples densify_sample_s apart: summed frame to frame, the
+    # tracking jitter alone would add up to a long path and a large turn
+    k = max(1, int(round(cfg.densify_sample_s * fps)))
     out: list[_Candidate] = []
     for a, b in zip(cands, cands[1:] + [None]):
         out.append(a)
@@ -454,10 +459,13 @@ def _densify(cands: list[_Candidate], motions: dict[str, HandMotion], cfg: Extra
         paths = []
         n_extra = 0
         for m in motions.values():
-            seg = m.position[a.frame:b.frame + 1]
-            steps = np.linalg.norm(np.diff(seg, axis=0), axis=1)
-            q = m.quat[a.frame:b.frame + 1]
-            ang = 2 * np.arccos(np.abs(np.sum(q[1:] * q[:-1], axis=1)).clip(0, 1))
+            idx = np.unique(np.concatenate([np.arange(a.frame, b.frame + 1, k), [b.frame]]))
+            seg = m.position[idx]
+            steps = np.repeat(np.linalg.norm(np.diff(seg, axis=0), axis=1) / np.diff(idx), np.diff(idx))
+            q = m.quat[idx]
+            # the net turn between the two keyframes: what an interpolated rotation has to cover
+            # (a turn summed along the path would count the orientation estimate's jitter too)
+            ang = 2 * np.arccos(np.abs(np.sum(q[-1] * q[0])).clip(0, 1)).reshape(1)
             paths.append(np.concatenate([[0.0], np.cumsum(steps)]))
             n_extra = max(n_extra, int(np.ceil(steps.sum() / cfg.densify_path_m)) - 1,
                           int(np.ceil(np.degrees(ang.sum()) / cfg.densify_rotation_deg)) - 1)
@@ -648,7 +656,7 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
     # 3. densification of synchronous tasks
     n_before = len(cands)
     if sync and cfg.densify:
-        cands = _densify(cands, motions, cfg)
+        cands = _densify(cands, motions, cfg, fps)
 
     if not cands:
         raise KeyframeError("no keyframe found: neither hand pauses after a motion nor changes its grip "
