@@ -25,6 +25,7 @@ from yoto_pipeline.spec import LoadedTask, SpecError, SpecIssue, discover_task_f
 from .common import AUTOMATION, current_spec
 from .metadata import code_references, issues_table, line_of as _line_of, md_png, md_table
 from .resources import RunsResource
+from .eval_assets import eval_assets, summary_asset
 from .policy_assets import policy_assets
 from .proliferate_assets import proliferate_assets, proliferate_checks
 from .schedules import retraining_schedule
@@ -86,8 +87,9 @@ def load_task_folder(folder: str | os.PathLike | None = None) -> TaskFolder:
         problem = None
         if task.name in tasks:
             problem = f"task name {task.name!r} is already used by {tasks[task.name].path.name}; names must be unique"
-        elif task.name == INVALID_GROUP:
-            problem = f"task name {INVALID_GROUP!r} is reserved for the group of files that do not load"
+        elif task.name in (INVALID_GROUP, "summary"):
+            problem = (f"task name {task.name!r} is reserved (group of files that do not load, cross-task "
+                       f"summary)")
         if problem:
             invalid.append(InvalidSpec(file, (SpecIssue(str(file), _line_of(file, "name"), "name", problem),)))
         else:
@@ -172,7 +174,7 @@ def workcell_asset(task: LoadedTask) -> dg.AssetsDefinition:
 
 def task_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
     return [task_spec_asset(task), workcell_asset(task), *video_assets(task), *proliferate_assets(task),
-            *policy_assets(task)]
+            *policy_assets(task), *eval_assets(task)]
 
 
 def task_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
@@ -237,6 +239,8 @@ def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions
     for task in loaded.tasks:
         assets += task_assets(task)
         checks += task_checks(task)
+    if loaded.tasks:
+        assets.append(summary_asset(list(loaded.tasks)))
     taken: set[str] = set()
     for bad in loaded.invalid:
         log.warning("task spec not loaded:\n%s", bad.message)

@@ -73,12 +73,15 @@ def test_fixture_group_keys_deps_versions_and_code_references(tmp_path, monkeypa
     dg.Definitions.validate_loadable(defs)
     specs = _specs(defs)
     ts, wc = dg.AssetKey(["pick_box", "task_spec"]), dg.AssetKey(["pick_box", "workcell"])
-    rv, ht, kf, im, ro, ad, ck = (dg.AssetKey(["pick_box", a]) for a in (
-        "raw_video", "hand_tracks", "keyframes", "injected_motion", "rollouts", "augmented_dataset", "checkpoint"))
-    assert set(specs) == {ts, wc, rv, ht, kf, im, ro, ad, ck}
+    rv, ht, kf, im, ro, ad, ck, ev = (dg.AssetKey(["pick_box", a]) for a in (
+        "raw_video", "hand_tracks", "keyframes", "injected_motion", "rollouts", "augmented_dataset", "checkpoint",
+        "eval_report"))
+    summary = dg.AssetKey(["summary", "table_v"])
+    assert set(specs) == {ts, wc, rv, ht, kf, im, ro, ad, ck, ev, summary}
+    assert {d.asset_key for d in specs[ev].deps} == {ck, im} and [d.asset_key for d in specs[summary].deps] == [ev]
     assert [d.asset_key for d in specs[ck].deps] == [ad]
     assert specs[ck].partitions_def.get_partition_keys() == ["bidp", "dp3", "equibot"]
-    assert {specs[k].group_name for k in specs} == {"pick_box"}
+    assert {specs[k].group_name for k in specs} == {"pick_box", "summary"}
     # stages read their spec sections from the file (code versions), not through task_spec's data,
     # so an edit unsyncs only what reads it (tests/test_dagster_incremental.py)
     assert list(specs[wc].deps) == [] and list(specs[rv].deps) == []

@@ -91,11 +91,12 @@ EDITS = {
     "schedule": ('cron: "0 3 * * 1"', 'cron: "0 4 * * 1"', {"pick_box/task_spec"}),
     "teaching": ("t: 1.0,", "t: 1.1,", {"pick_box/task_spec"} | VIDEO),
     "placement": ("teach: {xy: [0.0, 0.15]", "teach: {xy: [0.02, 0.15]",
-                  {"pick_box/task_spec", "pick_box/workcell"} | VIDEO),
+                  {"pick_box/task_spec", "pick_box/workcell", "pick_box/eval_report"} | VIDEO),
     # the keyframe check reads the substeps (the motion mask follows from their arms), the replay and
     # the rollouts score them
     "substeps": ("min_height_m: 0.05}\n  - name: lift_can", "min_height_m: 0.06}\n  - name: lift_can",
-                 {"pick_box/task_spec", "pick_box/keyframes", "pick_box/injected_motion"} | ROLLOUTS),
+                 {"pick_box/task_spec", "pick_box/keyframes", "pick_box/injected_motion", "pick_box/eval_report"}
+                 | ROLLOUTS),
     "augmentation": ("yaw_deg: [-10, 10]}", "yaw_deg: [-12, 12]}", {"pick_box/task_spec", "pick_box/augmented_dataset"}),
 }
 
@@ -142,8 +143,9 @@ def test_a_new_grid_point_adds_partitions_and_leaves_the_rest_in_sync(tmp_path):
     assert len(keys) == 4
     # the two new partitions are missing and the spec JSON changed; the existing rollouts, and what
     # reads them, stay in sync until the new ones are materialized
+    # (the evaluation keeps its trials off every grid point, so it reads the grid too)
     assert _unsynced(after, instance) == {"pick_box/task_spec", "pick_box/rollouts[g0-1__wood_block-soda_can]",
-                                          "pick_box/rollouts[g1-1__wood_block-soda_can]"}
+                                          "pick_box/rollouts[g1-1__wood_block-soda_can]", "pick_box/eval_report"}
 
 
 # --------------------------------------------------------------------------- retraining schedule
