@@ -58,7 +58,7 @@ def _open(page, url: str, server) -> None:
 
 
 def test_ui_shows_every_group_and_materializes_one(server, browser, tmp_path):
-    expected = {t.name for t in load_task_folder(server.specs).tasks}
+    expected = {t.name for t in load_task_folder(server.specs).tasks} | {"summary"}  # + the cross-task summary
     assert GROUP in expected and len(expected) >= 2, expected
     assert set(server.groups()) == expected  # what the server serves, before asking the UI
 
