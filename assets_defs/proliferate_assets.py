@@ -165,8 +165,50 @@ def proliferate_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
 
 
 def proliferate_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
-    return [injected_motion_check(task)]
+    return [injected_motion_check(task), *dataset_checks(task)]
 
 
 def rollout_results(folder) -> list[RolloutResult]:
     return [RolloutResult.load(p) for p in sorted(folder.iterdir()) if (p / "rollout.json").is_file()]
+
+
+MIN_ROLLOUT_SUCCESS = 0.5   # below this fraction of the rollouts run, the injected motion is suspect
+
+
+def dataset_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
+    name = task.name
+    key = dg.AssetKey([name, DATASET])
+
+    @dg.asset_check(asset=key, name="stores_match_the_layout", blocking=True,
+                    description="Both zarr stores open with the reader: schema, keys, shapes and dtypes of "
+                                "yoto_pipeline/dataset/layout.py, at least one episode each.")
+    def _schema(runs: RunsResource) -> dg.AssetCheckResult:
+        from yoto_pipeline.dataset.reader import DatasetError, read_info, resolve_store
+
+        folder = runs.layout(name).task_dir / DATASET
+        meta, ok = {}, True
+        for augmented in (True, False):
+            label = "augmented" if augmented else "plain"
+            try:
+                _, info = read_info(resolve_store(folder, augmented))
+                meta[f"{label}_episodes"] = int(info.num_episodes)
+                ok &= info.num_episodes > 0
+            except DatasetError as exc:
+                meta[f"{label}_error"] = str(exc)
+                ok = False
+        return dg.AssetCheckResult(passed=ok, severity=dg.AssetCheckSeverity.ERROR, metadata=meta)
+
+    @dg.asset_check(asset=key, name="rollout_success_rate", blocking=True,
+                    description=f"At least {MIN_ROLLOUT_SUCCESS:.0%} of the rollouts that ran succeeded.")
+    def _success(runs: RunsResource) -> dg.AssetCheckResult:
+        results = rollout_results(runs.layout(name).task_dir / ROLLOUTS) if (
+            runs.layout(name).task_dir / ROLLOUTS).is_dir() else []
+        rate = sum(r.success for r in results) / len(results) if results else 0.0
+        failed = [{"partition": r.partition, "substep": r.failure.substep if r.failure else None,
+                   "reason": r.failure.reason if r.failure else None} for r in results if not r.success]
+        return dg.AssetCheckResult(passed=bool(results) and rate >= MIN_ROLLOUT_SUCCESS,
+                                   severity=dg.AssetCheckSeverity.ERROR,
+                                   metadata={"rollouts": len(results), "success_rate": round(rate, 3),
+                                             "failed": dg.MetadataValue.json(failed[:20])})
+
+    return [_schema, _success]
