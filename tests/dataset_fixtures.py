@@ -262,10 +262,9 @@ def write_dataset_dir(folder: str | os.PathLike, task: ToyTask, *, rollouts: int
 # ---------------------------------------------------------------------- small policies for tests
 
 def small_config(config, **updates):
-    """A policy config shrunk for the 2-core test machine: VN hidden 16, U-Net 32-64-128, EMA and
-    the rest as configured; `updates` as PolicyConfig.with_updates."""
-    base = {"unet.down_dims": [32, 64, 128], "unet.step_embed_dim": 32, "unet.state_dim": 32,
-            "optim.warmup_steps": 10, "threads": 1}
+    """A policy config for the 2-core test machine: the quick preset's U-Net, VN hidden 16, one
+    thread; `updates` as PolicyConfig.with_updates."""
+    base = {"optim.warmup_steps": 10, "threads": 1}
     if config.encoder.kind == "sim3_vn":
         base["encoder.hidden"] = 16
     base.update(updates)

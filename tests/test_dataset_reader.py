@@ -127,3 +127,20 @@ def test_non_finite_action_names_episode_and_keyframe(store_path, tmp_path):
 def test_not_a_store(tmp_path):
     with pytest.raises(DatasetError, match="not a zarr"):
         open_store(tmp_path)
+
+
+def test_farthest_point_sample_numpy_and_torch_agree_and_ignore_similarity_transforms():
+    from yoto_pipeline.policy.rotations import random_rotation
+    from yoto_pipeline.policy.sampling import farthest_point_indices, farthest_point_indices_np, subsample
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(300, 3)).astype(np.float32)
+    a = farthest_point_indices_np(cloud, 40)
+    b = farthest_point_indices(torch.from_numpy(cloud)[None], 40)[0].numpy()
+    np.testing.assert_array_equal(a, b)
+    assert len(set(a.tolist())) == 40
+    moved = (cloud @ random_rotation(rng).T * 1.7 + 0.3).astype(np.float32)
+    np.testing.assert_array_equal(farthest_point_indices_np(moved, 40), a)
+    np.testing.assert_array_equal(subsample(cloud, 40), cloud[a])
+    np.testing.assert_array_equal(subsample(cloud[None], 40)[0], cloud[a])
+    with pytest.raises(ValueError, match="cannot sample"):
+        farthest_point_indices_np(cloud, 301)

@@ -31,12 +31,31 @@ def farthest_point_indices(points: torch.Tensor, count: int) -> torch.Tensor:
     return chosen
 
 
+def farthest_point_indices_np(points: np.ndarray, count: int) -> np.ndarray:
+    """The same sample as farthest_point_indices for one (P, 3) cloud, in numpy: at batch 1 the
+    per-iteration overhead of torch ops dominates (2048 -> 256 points: ~27 ms in torch, a few ms here),
+    and planning subsamples one cloud at a time."""
+    pts = np.asarray(points, dtype=np.float64)
+    P = pts.shape[0]
+    if count > P:
+        raise ValueError(f"cannot sample {count} points from a cloud of {P}")
+    chosen = np.zeros(count, dtype=np.int64)
+    dist = np.full(P, np.inf)
+    last = 0
+    for i in range(1, count):
+        diff = pts - pts[last]
+        np.minimum(dist, np.einsum("ij,ij->i", diff, diff), out=dist)
+        last = int(dist.argmax())
+        chosen[i] = last
+    return chosen
+
+
 def subsample(points: np.ndarray, count: int, chunk: int = 512) -> np.ndarray:
     """(E, P, 3) or (P, 3) numpy clouds -> the same with `count` farthest-point-sampled points."""
     arr = np.asarray(points, dtype=np.float32)
     single = arr.ndim == 2
     if single:
-        arr = arr[None]
+        return arr[farthest_point_indices_np(arr, count)] if arr.shape[0] != count else arr.copy()
     if arr.shape[1] == count:
         out = arr.copy()
     else:
@@ -45,4 +64,4 @@ def subsample(points: np.ndarray, count: int, chunk: int = 512) -> np.ndarray:
             block = torch.from_numpy(arr[s:s + chunk])
             idx = farthest_point_indices(block, count)
             out[s:s + chunk] = torch.gather(block, 1, idx[..., None].expand(-1, -1, 3)).numpy()
-    return out[0] if single else out
+    return out

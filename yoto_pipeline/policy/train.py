@@ -10,8 +10,13 @@ asset folder into one checkpoint folder.
   checkpoint_every_s seconds; a run whose out_dir holds a checkpoint with the same fingerprint
   (config digest, dataset version, store, episodes) continues from it, and returns at once when it
   is already complete. A different fingerprint starts over.
+  Bitwise on a CPU with the same thread count; on CUDA, atomics in some backward kernels may
+  differ in the last bits.
 - Outputs in out_dir: policy.pt (weights + config + layout + dataset version), policy.json (the
   CheckpointSummary and the config), loss.png.
+- Progress: the `progress` callback, else the "yoto_pipeline.policy" logger, about 50 times a run.
+- Memory: the selected clouds, states and action sequences are held in memory (24,300 episodes x
+  1024 points is ~300 MB per cloud kind).
 """
 from __future__ import annotations
 
@@ -280,10 +285,15 @@ def train(dataset_dir: str | os.PathLike, task_spec: TaskSpec | LoadedTask, meth
             losses.append(value)
             step_done = step + 1
             now = time.perf_counter()
-            if progress is not None and (step_done % every == 0 or step_done == stop):
+            if step_done % every == 0 or step_done == stop:
                 elapsed = now - t0
-                progress(TrainProgress(step_done, total, epoch, value,
-                                       (step_done - start) * o.batch_size / max(elapsed, 1e-9), elapsed))
+                report = TrainProgress(step_done, total, epoch, value,
+                                       (step_done - start) * o.batch_size / max(elapsed, 1e-9), elapsed)
+                if progress is not None:
+                    progress(report)
+                else:
+                    log.info("%s %s: step %d/%d epoch %d loss %.4g (%.1f obs/s)", spec.name, config.method,
+                             report.step, report.total_steps, report.epoch, report.loss, report.samples_per_s)
             if step_done < stop and (step_done - last_ckpt_step >= o.checkpoint_every_steps
                                      or now - last_ckpt_t >= o.checkpoint_every_s):
                 save_checkpoint(out / CHECKPOINT_FILE, payload(False))

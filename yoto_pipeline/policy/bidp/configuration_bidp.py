@@ -37,7 +37,8 @@ def bidp_config(profile_name: str, profile: TrainingProfile, seed: int = 0, *, m
     return PolicyConfig(method=method, family="bidp", observation=observation, actions=actions,
                         arrangement=arrangement, augmented=augmented, num_points=profile.num_points,
                         encoder=presets.vn_encoder(profile_name), unet=presets.unet(profile_name),
-                        optim=optim_from_profile(profile_name, profile), seed=seed, profile=profile_name)
+                        optim=optim_from_profile(profile_name, profile), seed=seed, profile=profile_name,
+                        threads=presets.threads(profile_name))
 
 
 def table3_config(row: int, profile_name: str, profile: TrainingProfile, seed: int = 0) -> PolicyConfig:

@@ -12,4 +12,5 @@ def dp3_config(profile_name: str, profile: TrainingProfile, seed: int = 0) -> Po
     return PolicyConfig(method="dp3", family="dp3", observation="scene", actions="dense", arrangement="paired",
                         augmented=True, num_points=profile.num_points, encoder=presets.mlp_encoder(profile_name),
                         unet=presets.unet(profile_name), optim=optim_from_profile(profile_name, profile),
-                        seed=seed, profile=profile_name)
+                        seed=seed, profile=profile_name,
+                        threads=presets.threads(profile_name))

@@ -13,4 +13,5 @@ def equibot_config(profile_name: str, profile: TrainingProfile, seed: int = 0) -
     return PolicyConfig(method="equibot", family="equibot", observation="scene", actions="dense",
                         arrangement="paired", augmented=True, num_points=profile.num_points,
                         encoder=presets.vn_encoder(profile_name), unet=presets.unet(profile_name),
-                        optim=optim_from_profile(profile_name, profile), seed=seed, profile=profile_name)
+                        optim=optim_from_profile(profile_name, profile), seed=seed, profile=profile_name,
+                        threads=presets.threads(profile_name))
