@@ -78,7 +78,7 @@ class ExtractionConfig:
     grip_settle_s: float = 0.3         # a motion starting this soon after a grip change...
     grip_settle_max_s: float = 0.6     # ...shorter than this,
     grip_settle_max_m: float = 0.03    # moving less than this
-    grip_settle_max_deg: float = 12.0  # and turning less than this is the fingers settling, no arrival
+    grip_settle_max_deg: float = 25.0  # and turning less than this is the fingers settling, no arrival
     grip_absorb_before_s: float = 0.6  # a grip change this long before an arrival belongs to it
     densify: bool = True
     densify_path_m: float = 0.30       # synchronous tasks: at most this much hand path between keyframes
