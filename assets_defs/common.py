@@ -46,3 +46,8 @@ def output_version(*paths: Path, skip: tuple[str, ...] = ()) -> dg.DataVersion:
             h.update(str(f.relative_to(root.parent)).encode())
             h.update(f.read_bytes())
     return dg.DataVersion(h.hexdigest()[:16])
+
+
+def stage_failure(exc: Exception) -> dg.Failure:
+    """A library stage's own error (it says where) as a run failure that retrying would not fix."""
+    return dg.Failure(description=str(exc), allow_retries=False)

@@ -5,7 +5,7 @@ from pathlib import Path
 import dagster as dg
 
 from yoto_pipeline import __version__
-from yoto_pipeline.artifacts import RunLayout, runs_root, stage_code_version
+from yoto_pipeline.artifacts import runs_root, stage_code_version
 from yoto_pipeline.spec import LoadedTask
 
 from .common import AUTOMATION, current_spec
@@ -18,13 +18,6 @@ CHECKPOINT, INJECTED, REPORT, SUMMARY_GROUP = "checkpoint", "injected_motion", "
 class EvalConfig(dg.Config):
     profile: str = "quick"            # a profile of the task file's training.profiles (trials per combination)
     max_trials: int | None = None     # keep only the first n trials per checkpoint (smoke runs)
-
-
-def trained_checkpoints(layout: RunLayout) -> dict[str, Path]:
-    folder = layout.task_dir / CHECKPOINT
-    if not folder.is_dir():
-        return {}
-    return {p.name: p for p in sorted(folder.iterdir()) if (p / "policy.pt").is_file()}
 
 
 def eval_report_asset(task: LoadedTask) -> dg.AssetsDefinition:
@@ -42,11 +35,12 @@ def eval_report_asset(task: LoadedTask) -> dg.AssetsDefinition:
         kinds={"html", "markdown"},
     )
     def _report(context: dg.AssetExecutionContext, config: EvalConfig, runs: RunsResource) -> dg.MaterializeResult:
-        from yoto_pipeline.evaluate.run import evaluate
+        from yoto_pipeline.evaluate.run import evaluate          # torch: loaded when a run needs it
+        from yoto_pipeline.policy.checkpoint import trained_checkpoints
 
         spec = current_spec(task, REPORT)
         layout = runs.layout(name)
-        checkpoints = trained_checkpoints(layout)
+        checkpoints = trained_checkpoints(layout.task_dir / CHECKPOINT)
         if not checkpoints:
             raise dg.Failure(description=f"no trained checkpoint under {layout.task_dir / CHECKPOINT}; "
                                          f"materialize {name}/checkpoint first")

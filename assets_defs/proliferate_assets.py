@@ -10,11 +10,11 @@ from yoto_pipeline.artifacts import rollout_partition_keys, stage_code_version
 from yoto_pipeline.proliferate import ProliferationError
 from yoto_pipeline.proliferate.augment import DatasetSummary, build_datasets
 from yoto_pipeline.proliferate.inject import InjectedMotion, inject
-from yoto_pipeline.proliferate.rollout import RolloutResult, run_rollout
+from yoto_pipeline.proliferate.rollout import RolloutResult, rollout_folders, run_rollout
 from yoto_pipeline.spec import LoadedTask
 from yoto_pipeline.stages import video
 
-from .common import AUTOMATION, current_spec, output_version
+from .common import AUTOMATION, current_spec, output_version, stage_failure
 from .metadata import code_references, line_of, md_table
 from .resources import RunsResource
 
@@ -23,10 +23,6 @@ INJECTED, ROLLOUTS, DATASET = "injected_motion", "rollouts", "augmented_dataset"
 
 class DatasetConfig(dg.Config):
     profile: str = "quick"   # a profile of the task file's training.profiles (quick: CI and make demo)
-
-
-def _fail(exc: Exception) -> dg.Failure:
-    return dg.Failure(description=str(exc), allow_retries=False)
 
 
 def rollout_partitions(task: LoadedTask) -> dg.StaticPartitionsDefinition:
@@ -51,7 +47,7 @@ def injected_motion_asset(task: LoadedTask) -> dg.AssetsDefinition:
         try:
             inj = inject(spec, video.load_keyframes(layout), layout.asset_dir(INJECTED), raise_on_failure=False)
         except ProliferationError as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         context.log.info(inj.summary())
         folder = layout.task_dir / INJECTED
         return dg.MaterializeResult(data_version=output_version(folder, skip=("replay.mp4",)), metadata={
@@ -109,7 +105,7 @@ def rollouts_asset(task: LoadedTask) -> dg.AssetsDefinition:
             out = layout.asset_dir(ROLLOUTS) / key
             r = run_rollout(spec, injected, key, out)
         except ProliferationError as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         (context.log.info if r.success else context.log.warning)(r.summary())
         return dg.MaterializeResult(data_version=output_version(out, skip=("rollout.mp4",)), metadata={
             "success": r.success, "length": dg.MetadataValue.int(r.length),
@@ -137,13 +133,13 @@ def augmented_dataset_asset(task: LoadedTask) -> dg.AssetsDefinition:
         spec = current_spec(task, DATASET)
         layout = runs.layout(name)
         folder = layout.task_dir / ROLLOUTS
-        done = sorted(p for p in folder.iterdir() if (p / "rollout.json").is_file()) if folder.is_dir() else []
+        done = rollout_folders(folder)
         if not done:
             raise dg.Failure(description=f"no rollouts in {folder}; materialize some {name}/rollouts partitions first")
         try:
             s: DatasetSummary = build_datasets(spec, done, config.profile, layout.asset_dir(DATASET))
         except ProliferationError as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         out = layout.task_dir / DATASET
         return dg.MaterializeResult(data_version=dg.DataVersion(s.augmented.dataset_version[:16]), metadata={
             "profile": s.profile, "multiplier": dg.MetadataValue.int(s.multiplier),
@@ -166,10 +162,6 @@ def proliferate_assets(task: LoadedTask) -> list[dg.AssetsDefinition]:
 
 def proliferate_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
     return [injected_motion_check(task), *dataset_checks(task)]
-
-
-def rollout_results(folder) -> list[RolloutResult]:
-    return [RolloutResult.load(p) for p in sorted(folder.iterdir()) if (p / "rollout.json").is_file()]
 
 
 MIN_ROLLOUT_SUCCESS = 0.5   # below this fraction of the rollouts run, the injected motion is suspect
@@ -201,8 +193,7 @@ def dataset_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
     @dg.asset_check(asset=key, name="rollout_success_rate", blocking=True,
                     description=f"At least {MIN_ROLLOUT_SUCCESS:.0%} of the rollouts that ran succeeded.")
     def _success(runs: RunsResource) -> dg.AssetCheckResult:
-        results = rollout_results(runs.layout(name).task_dir / ROLLOUTS) if (
-            runs.layout(name).task_dir / ROLLOUTS).is_dir() else []
+        results = [RolloutResult.load(p) for p in rollout_folders(runs.layout(name).task_dir / ROLLOUTS)]
         rate = sum(r.success for r in results) / len(results) if results else 0.0
         failed = [{"partition": r.partition, "substep": r.failure.substep if r.failure else None,
                    "reason": r.failure.reason if r.failure else None} for r in results if not r.success]

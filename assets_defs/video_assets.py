@@ -12,15 +12,11 @@ from yoto_pipeline.perception import PerceptionError
 from yoto_pipeline.spec import LoadedTask
 from yoto_pipeline.stages import video
 
-from .common import AUTOMATION, current_spec, output_version
+from .common import AUTOMATION, current_spec, output_version, stage_failure
 from .metadata import code_references, line_of, md_png, md_table
 from .resources import RunsResource
 
 STAGE_ERRORS = (ArtifactError, DemoError, PerceptionError, KeyframeError)
-
-
-def _fail(exc: Exception) -> dg.Failure:
-    return dg.Failure(description=str(exc), allow_retries=False)
 
 
 def raw_video_asset(task: LoadedTask) -> dg.AssetsDefinition:
@@ -46,7 +42,7 @@ def raw_video_asset(task: LoadedTask) -> dg.AssetsDefinition:
         try:
             s = video.raw_video(spec, runs.layout(name), progress=progress)
         except STAGE_ERRORS as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         return dg.MaterializeResult(data_version=output_version(s.folder), metadata={
             "folder": dg.MetadataValue.path(str(s.folder)), "source": s.source,
             "frames": dg.MetadataValue.int(s.n_frames), "fps": dg.MetadataValue.float(s.fps),
@@ -72,7 +68,7 @@ def hand_tracks_asset(task: LoadedTask) -> dg.AssetsDefinition:
         try:
             s = video.hand_tracks(spec, runs.layout(name))
         except STAGE_ERRORS as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         for hand, a, b in s.dropouts:
             context.log.warning(f"hand {hand} not tracked in frames {a}-{b}")
         return dg.MaterializeResult(data_version=output_version(s.store, s.objects_file), metadata={
@@ -104,7 +100,7 @@ def keyframes_asset(task: LoadedTask) -> dg.AssetsDefinition:
         try:
             s = video.keyframes(spec, runs.layout(name))
         except STAGE_ERRORS as exc:
-            raise _fail(exc) from None
+            raise stage_failure(exc) from None
         summary = s.keyframes.summary()
         return dg.MaterializeResult(data_version=output_version(s.file), metadata={
             "file": dg.MetadataValue.path(str(s.file)), "count": dg.MetadataValue.int(s.keyframes.count),

@@ -14,8 +14,10 @@ import hashlib
 import itertools
 import json
 import os
+import shutil
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,6 +122,33 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             raise ArtifactError(f"{target}: write failed: {exc.strerror}") from exc
         raise
     return target
+
+
+def temp_sibling(target: str | os.PathLike) -> Path:
+    """A fresh temporary folder beside target (".<name>.partial-<pid>-<uid>"), to build it in."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.parent / f".{target.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    return tmp
+
+
+def publish_dir(tmp: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Replace the folder target by tmp (renames); the previous target survives until the new one
+    is in place, and is put back if the rename fails."""
+    tmp, target = Path(tmp), Path(target)
+    old = None
+    if target.exists():
+        old = target.parent / f".{target.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        target.rename(old)
+    try:
+        tmp.rename(target)
+    except BaseException:
+        if old is not None:
+            old.rename(target)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -19,6 +19,7 @@ from .motion.executor import BimanualExecutor, ExecutionResult
 from .motion.keyposes import teaching_keyframes
 from .spec.loader import LoadedTask
 from .spec.models import TaskSpec
+from .world.predicates import score_substeps
 from .world.scene import Scene, build_scene
 
 TrackerFactory = Callable[[Scene, mujoco.MjData], Any]
@@ -52,12 +53,7 @@ class OracleResult:
     @property
     def length(self) -> int:
         """Substeps passed in a row from the first (CALVIN's sequence length)."""
-        n = 0
-        for s in self.substeps:
-            if not s.passed:
-                break
-            n += 1
-        return n
+        return score_substeps([s.passed for s in self.substeps]).passed_count
 
     @property
     def success(self) -> bool:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +30,7 @@ import numcodecs
 import numpy as np
 import zarr
 
+from ..artifacts import publish_dir, temp_sibling
 from . import layout
 
 GRAVITY = np.array([0.0, 0.0, -1.0])
@@ -174,22 +174,6 @@ def recover_and_clean(target: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def publish_dir(tmp: Path, target: Path) -> None:
-    """Replace target by tmp; the previous target survives until the new one is in place."""
-    old = None
-    if target.exists():
-        old = target.parent / f".{target.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        target.rename(old)
-    try:
-        tmp.rename(target)
-    except BaseException:
-        if old is not None:
-            old.rename(target)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
 # --------------------------------------------------------------------------- the writer
 
 class DatasetWriter:
@@ -232,7 +216,7 @@ class DatasetWriter:
     def __enter__(self) -> "DatasetWriter":
         recover_and_clean(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.parent / f".{self.path.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self.tmp = temp_sibling(self.path)
         root = zarr.open_group(str(self.tmp), mode="w", zarr_format=layout.ZARR_FORMAT)
         self._arrays = {}
         for name, (shape, chunks, dtype) in self._shapes().items():

@@ -19,7 +19,6 @@ import json
 import math
 import os
 import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -29,6 +28,7 @@ os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # broken files are report
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..artifacts import publish_dir, temp_sibling  # noqa: E402
 from ..spec.loader import LoadedTask  # noqa: E402
 from ..world.camera import StereoCalibration  # noqa: E402
 from .errors import DemoError  # noqa: E402
@@ -282,27 +282,8 @@ def load_raw_video(folder: str | Path) -> RawVideo:
 
 # --------------------------------------------------------------------------- atomic folders
 
-def temp_sibling(out_dir: Path) -> Path:
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    return tmp
-
-
-def commit_folder(tmp: Path, out_dir: Path) -> None:
-    """Replace out_dir by tmp (rename); the previous out_dir survives until the new one is in place."""
-    old = None
-    if out_dir.exists():
-        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        out_dir.rename(old)
-    try:
-        tmp.rename(out_dir)
-    except BaseException:
-        if old is not None:
-            old.rename(out_dir)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+# temp_sibling and commit_folder: the shared atomic-folder pair of artifacts.py
+commit_folder = publish_dir
 
 
 # --------------------------------------------------------------------------- recorded demonstrations

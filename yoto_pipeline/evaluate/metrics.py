@@ -12,17 +12,13 @@ from __future__ import annotations
 from collections import Counter
 from typing import Sequence
 
+from ..world.predicates import score_substeps
 from .report import SplitEval, SubstepResult, TrialResult
 
 
 def calvin_length(passed: Sequence[bool]) -> int:
-    """Substeps passed in a row from the first."""
-    n = 0
-    for p in passed:
-        if not p:
-            break
-        n += 1
-    return n
+    """Substeps passed in a row from the first (world.predicates.score_substeps)."""
+    return score_substeps(passed).passed_count
 
 
 def substep_success(lengths: Sequence[int], n_substeps: int) -> list[int]:

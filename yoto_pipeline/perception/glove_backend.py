@@ -115,7 +115,6 @@ class GloveBackend:
         img = np.ascontiguousarray(image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise PerceptionError(f"left image must be RGB uint8 (H, W, 3), got {img.dtype} {img.shape}", frame=frame)
-        cfg = self.config
         hsv, label = self._label(img)
         boxes = self._class_boxes(label)
         out: dict[str, HandDetection] = {}
@@ -232,7 +231,6 @@ class GloveBackend:
                     box: tuple[int, int, int, int] | None) -> list[dict]:
         """Round blobs of marker class k inside box (x, y, w, h): binary centroid, radius, fill and
         component mask (coordinates of the label image)."""
-        cfg = self.config
         if box is None:
             return []
         bx, by, bw, bh = box

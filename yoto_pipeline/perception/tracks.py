@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..artifacts import publish_dir, temp_sibling
 from ..world.camera import StereoCalibration
 from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, RING_TIP, WRIST, HandBackend,
                        HandDetection, check_detection, make_backend)
@@ -155,10 +156,9 @@ class HandTracks:
         import zarr
 
         target = Path(path)
-        tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        tmp = None
         try:
+            tmp = temp_sibling(target)
             root = zarr.open_group(str(tmp), mode="w", zarr_format=2)
             root.attrs.update({"schema": SCHEMA, "fps": float(self.fps), "n_frames": int(self.n_frames),
                                "backend": self.backend, "markers": list(self.markers), "hands": list(self.hands),
@@ -170,16 +170,11 @@ class HandTracks:
                     if arr.dtype == bool:
                         arr = arr.astype(np.uint8)
                     g.create_array(name, data=arr, chunks=arr.shape or "auto")
-            old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            if target.exists():
-                os.replace(target, old)
-            os.replace(tmp, target)
-            if old.exists():
-                shutil.rmtree(old)
+            publish_dir(tmp, target)
         except OSError as exc:
             raise PerceptionError(f"cannot write hand tracks: {exc}", source=str(target)) from exc
         finally:
-            if tmp.exists():
+            if tmp is not None and tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
         return target
 

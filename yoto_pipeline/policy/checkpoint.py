@@ -123,3 +123,11 @@ def summary_from_json(data: dict[str, Any]) -> CheckpointSummary:
     kw = {k: data[k] for k in fields}
     kw["resumed_from"] = tuple(kw["resumed_from"])
     return CheckpointSummary(**kw)
+
+
+def trained_checkpoints(folder: str | os.PathLike) -> dict[str, Path]:
+    """method -> checkpoint folder, for every <folder>/<method>/ holding trained weights."""
+    root = Path(folder)
+    if not root.is_dir():
+        return {}
+    return {p.name: p for p in sorted(root.iterdir()) if (p / CHECKPOINT_FILE).is_file()}

@@ -15,6 +15,8 @@ deterministic seeding of random draws.
 from __future__ import annotations
 
 import hashlib
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -36,6 +38,19 @@ class ProliferationError(RuntimeError):
         super().__init__((f"[{', '.join(where)}] " if where else "") + f"{reason}: {message}")
 
 
+def read_report(path: str | Path, default_name: str, schema: str, what: str) -> dict:
+    """The JSON of one stage result (a file, or a folder holding default_name), checked to be of schema."""
+    p = Path(path)
+    file = p / default_name if p.is_dir() else p
+    try:
+        data = json.loads(file.read_text())
+    except (OSError, ValueError) as exc:
+        raise ProliferationError(f"{file}: cannot read the {what} ({exc})", reason="io") from exc
+    if not isinstance(data, dict) or data.get("schema") != schema:
+        raise ProliferationError(f"{file}: not a {schema} file", reason="io")
+    return data
+
+
 def stable_int(text: str) -> int:
     """A 63-bit integer from a string that does not change between processes (hash() does)."""
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
@@ -46,4 +61,4 @@ def stage_rng(task: str, stage: str, partition: str, seed: int) -> np.random.Gen
     return np.random.default_rng([stable_int(task), stable_int(stage), stable_int(partition), int(seed)])
 
 
-__all__ = ["ProliferationError", "stable_int", "stage_rng"]
+__all__ = ["ProliferationError", "read_report", "stable_int", "stage_rng"]

@@ -25,7 +25,6 @@ A failed injection writes its report and raises ProliferationError naming the fi
 """
 from __future__ import annotations
 
-import json
 import os
 import tempfile
 import time
@@ -43,11 +42,11 @@ from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
 from ..oracle import teaching_instances
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
-from ..world.predicates import SubstepTracker
+from ..world.predicates import SubstepTracker, score_substeps
 from ..world.render import SceneRenderer
 from ..world.robot import ARMS, mount_transform
 from ..world.scene import Scene, build_scene
-from . import ProliferationError
+from . import ProliferationError, read_report
 
 SCHEMA = "yoto.injected_motion/1"
 REPORT_FILE = "injected_motion.json"
@@ -146,12 +145,7 @@ class InjectedMotion(_Model):
     # ------------------------------------------------------------------ views
     @property
     def substeps_passed(self) -> int:
-        n = 0
-        for s in self.substeps:
-            if not s.passed:
-                break
-            n += 1
-        return n
+        return score_substeps([s.passed for s in self.substeps]).passed_count
 
     def summary(self) -> str:
         head = (f"{self.task}: {self.keyframe_count} keyframes, split L {len(self.split['L'])} / "
@@ -187,14 +181,7 @@ class InjectedMotion(_Model):
 
     @classmethod
     def load(cls, path: str | Path) -> "InjectedMotion":
-        p = Path(path)
-        file = p / REPORT_FILE if p.is_dir() else p
-        try:
-            data = json.loads(file.read_text())
-        except (OSError, ValueError) as exc:
-            raise ProliferationError(f"{file}: cannot read the injected motion ({exc})", reason="io") from exc
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise ProliferationError(f"{file}: not a {SCHEMA} file", reason="io")
+        data = read_report(path, REPORT_FILE, SCHEMA, "injected motion")
         return cls.model_validate(data)
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import time
 import zipfile
 from dataclasses import dataclass
@@ -54,7 +53,7 @@ from ..world.camera import calibration
 from ..world.render import SceneRenderer
 from ..world.robot import ARMS
 from ..world.scene import build_scene
-from . import ProliferationError
+from . import ProliferationError, read_report
 from .inject import WORLD, InjectedMotion, KeyposeIssue, SubstepReport, VideoRecorder, execute_scored, execution_issues
 
 SCHEMA = "yoto.rollout/1"
@@ -173,14 +172,7 @@ class RolloutResult(_Model):
 
     @classmethod
     def load(cls, path: str | Path) -> "RolloutResult":
-        p = Path(path)
-        file = p / RESULT_FILE if p.is_dir() else p
-        try:
-            data = json.loads(file.read_text())
-        except (OSError, ValueError) as exc:
-            raise ProliferationError(f"{file}: cannot read the rollout ({exc})", reason="io") from exc
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise ProliferationError(f"{file}: not a {SCHEMA} file", reason="io")
+        data = read_report(path, RESULT_FILE, SCHEMA, "rollout")
         return cls.model_validate(data)
 
 
@@ -561,3 +553,9 @@ def rollout_arrays(result: RolloutResult, out_dir: str | Path | None = None) -> 
 __all__ = ["RolloutArrays", "RolloutFailure", "RolloutResult", "edit_keyposes", "frame_edits", "holding_actions",
            "execute_rollout", "npz_bytes", "observe_initial", "parse_partition", "partition_order", "rollout_arrays", "run_rollout",
            "select_partitions", "ARRAYS_FILE", "RESULT_FILE", "VIDEO_FILE"]
+
+
+def rollout_folders(folder: str | Path) -> list[Path]:
+    """The partition folders under a rollouts asset folder that hold a recorded rollout, in key order."""
+    root = Path(folder)
+    return sorted(p for p in root.iterdir() if (p / RESULT_FILE).is_file()) if root.is_dir() else []

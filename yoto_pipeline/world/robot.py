@@ -115,7 +115,6 @@ def arm_mjcf(robot: RobotSpec, arm: str, mount: ArmMount) -> ArmXml:
             f'<position name="{p}{j.name}" joint="{p}{j.name}" kp="{robot.position_kp}" kv="{robot.position_kv}" '
             f'ctrlrange="{lo:.12g} {hi:.12g}" forcerange="{-j.effort_nm} {j.effort_nm}"/>')
     g = robot.gripper
-    half = g.max_opening_m / 2
     # One position servo on the tendon q_left + q_right: when the jaws stall on an object the
     # servo error turns into squeeze, bounded by forcerange.
     actuators.append(

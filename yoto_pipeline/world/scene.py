@@ -2,7 +2,7 @@
 the task's objects at given placements and instances."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import mujoco
