@@ -2,14 +2,13 @@
 glove.PALETTES spheres) moved along known poses, filmed by the workcell's binocular camera, encoded
 to mp4 and decoded again (compression included) through the raw_video folder contract, then
 tracked. Checks 2D detection, stereo lifting (mm against the known marker positions), Algorithm 1
-against the known rotations, the monocular estimate, dropouts, grip from contact, and speed."""
+against the known rotations, the monocular estimate, dropouts and grip from contact."""
 from __future__ import annotations
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import imageio_ffmpeg  # noqa: E402
@@ -135,10 +134,8 @@ def moving(scene, tmp_path_factory):
     poses = _motion()
     frames = [scene.render(p) for p in poses]
     raw = scene.write_raw_video(tmp_path_factory.mktemp("raw_moving"), frames)
-    t0, c0 = time.perf_counter(), time.process_time()
     tracks = track_hands(raw, "glove", None)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return poses, raw, tracks, (raw.n_frames / wall, raw.n_frames / cpu)
+    return poses, raw, tracks, None
 
 
 def test_2d_detection_on_decoded_frames(scene, moving):
@@ -208,14 +205,12 @@ def test_dropouts_interpolated_or_reported(moving):
     assert "hand L, frames 18-29" in tracks.summary()
 
 
-def test_tracks_roundtrip_and_speed(moving, tmp_path):
-    poses, raw, tracks, (wall_rate, cpu_rate) = moving
+def test_tracks_roundtrip(moving, tmp_path):
+    # the frame-pair rate is a benchmark (benchmarks/perception.py, BENCHMARKS.md), not a timed test
+    poses, raw, tracks, _ = moving
     back = HandTracks.load(tracks.save(tmp_path / "hand_tracks.zarr"))
     assert np.array_equal(back["R"].center_3d, tracks["R"].center_3d, equal_nan=True)
     assert back.dropouts == tracks.dropouts
-    # >= 30 frame pairs/s is the target on an idle 2-core machine; CPU time is what this process used,
-    # so a machine shared by other jobs still measures the work
-    assert cpu_rate >= 20, f"{cpu_rate:.1f} frame pairs per CPU-second (wall {wall_rate:.1f}/s)"
 
 
 def test_touch_without_closing_is_contact_not_a_grasp(scene, tmp_path):
