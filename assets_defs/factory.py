@@ -28,7 +28,7 @@ from .resources import RunsResource
 from .eval_assets import eval_assets, summary_asset
 from .policy_assets import policy_assets
 from .proliferate_assets import proliferate_assets, proliferate_checks
-from .schedules import retraining_schedule
+from .schedules import evaluation_sensor, retraining_schedule
 from .video_assets import video_assets, video_checks
 
 TASK_SPECS_ENV = "YOTO_TASK_SPECS"
@@ -183,7 +183,8 @@ def task_checks(task: LoadedTask) -> list[dg.AssetChecksDefinition]:
 
 def task_jobs(task: LoadedTask, assets: list[dg.AssetsDefinition]) -> list:
     """<task>_pipeline: the task's unpartitioned assets; <task>_rollouts and <task>_train: the
-    partitioned ones (one run per partition: a placement x instance, a method)."""
+    partitioned ones (one run per partition: a placement x instance, a method); <task>_evaluate: the
+    eval_report alone (what the retraining sensor launches)."""
     plain = [k for a in assets if a.partitions_def is None for k in a.keys]
     jobs = [dg.define_asset_job(f"{task.name}_pipeline", selection=dg.AssetSelection.assets(*plain),
                                 description=f"the unpartitioned assets of task {task.name} ({task.path.name})")]
@@ -192,8 +193,11 @@ def task_jobs(task: LoadedTask, assets: list[dg.AssetsDefinition]) -> list:
             stage = a.key.path[-1]
             suffix = {"rollouts": "rollouts", "checkpoint": "train"}.get(stage, stage)
             jobs.append(dg.define_asset_job(f"{task.name}_{suffix}", selection=dg.AssetSelection.assets(a.key),
-                                            partitions_def=a.partitions_def,
                                             description=f"{task.name}/{stage}, one run per partition"))
+    report = [k for a in assets for k in a.keys if k.path[-1] == "eval_report"]
+    if report:
+        jobs.append(dg.define_asset_job(f"{task.name}_evaluate", selection=dg.AssetSelection.assets(*report),
+                                        description=f"{task.name}/eval_report on the current checkpoints"))
     return jobs
 
 
@@ -261,4 +265,6 @@ def build_definitions(folder: str | os.PathLike | None = None) -> dg.Definitions
         metadata["invalid_task_specs"] = dg.MetadataValue.md(
             issues_table(i for bad in loaded.invalid for i in bad.issues))
     schedules = [retraining_schedule(t) for t in loaded.tasks]
-    return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, schedules=schedules, resources={"runs": RunsResource()}, metadata=metadata)
+    sensors = [evaluation_sensor(t) for t in loaded.tasks]
+    return dg.Definitions(assets=assets, asset_checks=checks, jobs=jobs, schedules=schedules, sensors=sensors,
+                          resources={"runs": RunsResource()}, metadata=metadata)

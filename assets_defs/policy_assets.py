@@ -4,6 +4,8 @@ from pathlib import Path
 import dagster as dg
 
 from yoto_pipeline.artifacts import stage_code_version
+from yoto_pipeline.dataset.reader import DatasetError
+from yoto_pipeline.dataset.remote import RemoteDatasetError, join
 from yoto_pipeline.spec import LoadedTask
 
 from .common import AUTOMATION, current_spec
@@ -43,9 +45,11 @@ def checkpoint_asset(task: LoadedTask) -> dg.AssetsDefinition:
         def progress(p) -> None:
             context.log.info(str(p))
         try:
-            s = train(layout.task_dir / DATASET, spec, method, config.profile, out, resume=config.resume,
+            # published datasets are read from object storage, so a run pod needs no copy of the run folder
+            source = join(runs.datasets, name) if runs.datasets else layout.task_dir / DATASET
+            s = train(source, spec, method, config.profile, out, resume=config.resume,
                       progress=progress)
-        except PolicyError as exc:
+        except (PolicyError, DatasetError, RemoteDatasetError) as exc:
             raise dg.Failure(description=str(exc), allow_retries=False) from None
         meta = {"method": method, "profile": s.profile, "complete": s.complete, "steps": dg.MetadataValue.int(s.step),
                 "epochs": dg.MetadataValue.int(s.epochs), "episodes": dg.MetadataValue.int(s.episodes),
@@ -54,7 +58,7 @@ def checkpoint_asset(task: LoadedTask) -> dg.AssetsDefinition:
                 "train_seconds": dg.MetadataValue.float(round(s.train_seconds, 1)),
                 "parameters": dg.MetadataValue.int(s.num_parameters),
                 "checkpoint_bytes": dg.MetadataValue.int(s.checkpoint_bytes),
-                "dataset_version": s.dataset_version, "spec_hash": s.spec_hash,
+                "dataset_version": s.dataset_version, "dataset_store": s.store, "spec_hash": s.spec_hash,
                 "checkpoint": dg.MetadataValue.path(s.checkpoint)}
         if s.loss_plot and Path(s.loss_plot).is_file():
             meta["loss_curve"] = dg.MetadataValue.md(md_png(Path(s.loss_plot).read_bytes(), f"{name} {method}: loss"))

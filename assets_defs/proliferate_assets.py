@@ -7,6 +7,8 @@ injected or the replay fails a substep.
 import dagster as dg
 
 from yoto_pipeline.artifacts import rollout_partition_keys, stage_code_version
+from yoto_pipeline.dataset.layout import AUGMENTED_STORE
+from yoto_pipeline.dataset.remote import RemoteDatasetError, publish
 from yoto_pipeline.proliferate import ProliferationError
 from yoto_pipeline.proliferate.augment import DatasetSummary, build_datasets
 from yoto_pipeline.proliferate.inject import InjectedMotion, inject
@@ -141,7 +143,17 @@ def augmented_dataset_asset(task: LoadedTask) -> dg.AssetsDefinition:
         except ProliferationError as exc:
             raise stage_failure(exc) from None
         out = layout.task_dir / DATASET
+        published = {}
+        try:
+            remote = publish(out, runs.datasets, name) if runs.datasets else None
+        except RemoteDatasetError as exc:
+            raise stage_failure(exc) from None
+        if remote is not None:
+            published = {"published_to": dg.MetadataValue.url(remote.stores[AUGMENTED_STORE]),
+                         "published_stores": dg.MetadataValue.json(remote.stores)}
+            context.log.info(f"published dataset {remote.dataset_version} to {remote.task_url}")
         return dg.MaterializeResult(data_version=dg.DataVersion(s.augmented.dataset_version[:16]), metadata={
+            **published,
             "profile": s.profile, "multiplier": dg.MetadataValue.int(s.multiplier),
             "num_points": dg.MetadataValue.int(s.num_points),
             "rollouts_used": dg.MetadataValue.int(len(s.rollouts_used)),

@@ -12,6 +12,10 @@
 #   DAGSTER_K8S_PG_SECRET            Secret with the key postgresql-password for the run pods
 #   DAGSTER_K8S_SERVICE_ACCOUNT      service account of the run pods (may create Jobs for steps)
 #   YOTO_IMAGE                       the image of the code location (tag it by git commit)
+#   YOTO_DATASETS_URL                where the training datasets are published (s3://bucket/prefix; empty:
+#                                    they stay on the volume); checkpoint runs read them from there
+# Object-store credentials: an IAM role on the run pods' service account, or a Secret with AWS_ACCESS_KEY_ID,
+# AWS_SECRET_ACCESS_KEY (and FSSPEC_S3_ENDPOINT_URL for MinIO or Ceph) named under env_secrets below.
 # and a PersistentVolumeClaim named yoto-runs (ReadWriteMany: NFS, EFS, Filestore, CephFS) that holds the
 # run outputs, mounted at /data/runs in every run pod (YOTO_RUNS=/data/runs).
 # Validated (without a cluster) by tests/test_postgres_storage.py::test_k8s_instance_config_validates.
@@ -54,7 +58,9 @@ run_launcher:
       - DAGSTER_PG_USERNAME
       - DAGSTER_PG_DB
       - YOTO_RUNS=/data/runs
+      - YOTO_DATASETS_URL
       - MUJOCO_GL=egl
+    # env_secrets: [yoto-object-store]   # the credentials Secret, when no IAM role provides them
     volumes:
       - name: yoto-runs
         persistentVolumeClaim:

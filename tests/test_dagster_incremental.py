@@ -21,7 +21,7 @@ from dagster._core.definitions.data_version import (CachingStaleStatusResolver, 
 from dagster._core.loader import LoadingContextForTest  # noqa: E402
 
 from assets_defs.factory import build_definitions  # noqa: E402
-from assets_defs.schedules import retraining_requests  # noqa: E402
+from assets_defs.schedules import evaluation_request, retraining_requests  # noqa: E402
 from yoto_pipeline.spec import load_task  # noqa: E402
 
 from test_dagster_defs import FIXTURE, REPO  # noqa: E402
@@ -181,3 +181,47 @@ def test_retraining_schedule_skips_unless_something_upstream_changed(tmp_path):
     instance.report_runless_asset_event(dg.AssetMaterialization(dataset, tags={"dagster/data_version": "bbbb2222"}))
     requests, _ = tick()
     assert sorted(r.partition_key for r in requests) == ["bidp", "dp3", "equibot"]  # a new dataset
+
+
+def test_evaluation_follows_once_the_retraining_batch_has_finished(tmp_path):
+    from dagster._core.events import DagsterEvent, DagsterEventType
+    from dagster._core.storage.dagster_run import DagsterRun
+    folder = _folder(tmp_path)
+    defs = build_definitions(folder)
+    sensor = defs.resolve_sensor_def("pick_box_evaluate_retrained")
+    assert sensor.job_name == "pick_box_evaluate" and sensor.default_status == dg.DefaultSensorStatus.RUNNING
+    assert [k.to_user_string() for k in defs.resolve_job_def("pick_box_evaluate").asset_layer.selected_asset_keys] \
+        == ["pick_box/eval_report"]
+    instance = dg.DagsterInstance.ephemeral()
+    task = load_task(folder / "pick_box.yaml")
+
+    def sense():
+        out = evaluation_request(task, instance)
+        return (out, None) if isinstance(out, dg.RunRequest) else (None, out.skip_message)
+
+    assert "no retraining run" in sense()[1]
+    dataset = dg.AssetKey(["pick_box", "augmented_dataset"])
+    instance.report_runless_asset_event(dg.AssetMaterialization(dataset, tags={"dagster/data_version": "aaaa1111"}))
+    requests = retraining_requests(task, instance)
+    batch = requests[0].tags["yoto/retrain_batch"]
+    assert {r.tags["yoto/retrain_batch"] for r in requests} == {batch}
+    runs = {}
+    for r in requests:   # what the schedule's tick launches: one run per method, with the tick's tags
+        run = DagsterRun(job_name="pick_box_train", run_id=f"train-{r.partition_key}", status=dg.DagsterRunStatus.STARTED,
+                         tags={**r.tags, "dagster/partition": r.partition_key})
+        runs[r.partition_key] = instance.add_run(run)
+    assert "3 run(s) of pick_box_train not finished" in sense()[1]
+    for i, method in enumerate(("bidp", "dp3", "equibot")):
+        instance.report_runless_asset_event(_checkpoint_event(defs, method, "aaaa1111"))
+        instance.run_storage.handle_run_event(runs[method].run_id, DagsterEvent(
+            event_type_value=DagsterEventType.RUN_SUCCESS.value, job_name="pick_box_train"))
+        request, skipped = sense()
+        if i < 2:
+            assert request is None and f"{2 - i} run(s) of pick_box_train not finished" in skipped
+    assert request is not None and request.run_key == f"evaluate-{batch}"   # once all three have finished
+    # an evaluation newer than every checkpoint (the automation sensor ran it): nothing to do
+    instance.report_runless_asset_event(dg.AssetMaterialization(dg.AssetKey(["pick_box", "eval_report"])))
+    assert "newer than every checkpoint" in sense()[1]
+    # a retrained checkpoint after it: evaluate again (the run key dedups one request per batch)
+    instance.report_runless_asset_event(_checkpoint_event(defs, "dp3", "aaaa1111"))
+    assert sense()[0].run_key == f"evaluate-{batch}"

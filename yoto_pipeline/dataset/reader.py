@@ -25,6 +25,7 @@ import zarr
 from ..policy.actions import ActionLayout
 from ..policy.sampling import subsample
 from . import layout as L
+from . import remote
 
 Observation = Literal["object", "scene"]
 MEMORY_FRACTION = 0.25
@@ -38,7 +39,7 @@ class DatasetError(ValueError):
 @dataclass(frozen=True)
 class StoreInfo:
     """The validated root attributes and sizes of one store."""
-    path: Path
+    path: Path | str               # a local folder or an fsspec URL (dataset/remote.py)
     task: str
     synchronous: bool
     objects: tuple[str, ...]
@@ -59,13 +60,25 @@ class StoreInfo:
                             synchronous=self.synchronous, dense_horizon=self.dense_horizon)
 
 
-def resolve_store(dataset_dir: str | os.PathLike, augmented: bool) -> Path:
+def resolve_store(dataset_dir: str | os.PathLike, augmented: bool) -> Path | str:
     """The store to read: dataset_dir itself when it is a zarr store, else the augmented or plain store
-    inside the augmented_dataset asset folder (layout.AUGMENTED_STORE / PLAIN_STORE)."""
+    inside the augmented_dataset asset folder (layout.AUGMENTED_STORE / PLAIN_STORE). dataset_dir may
+    be an fsspec URL: a store, or a task folder under the datasets URL (its LATEST.json decides)."""
+    name = L.AUGMENTED_STORE if augmented else L.PLAIN_STORE
+    if remote.is_url(dataset_dir):
+        url = str(dataset_dir)
+        try:
+            if remote.has_group(url):
+                return url
+            published = remote.latest(url)
+        except remote.RemoteDatasetError as exc:
+            raise DatasetError(str(exc)) from None
+        if name not in published.stores:
+            raise DatasetError(f"{url}/{remote.LATEST}: version {published.dataset_version} has no {name}")
+        return published.stores[name]
     base = Path(dataset_dir)
     if (base / ".zgroup").exists():
         return base
-    name = L.AUGMENTED_STORE if augmented else L.PLAIN_STORE
     path = base / name
     if not (path / ".zgroup").exists():
         raise DatasetError(f"{path}: no zarr store here (wanted the {'augmented' if augmented else 'plain'} "
@@ -83,7 +96,7 @@ def _memory_budget() -> int:
 class DatasetStore:
     """One validated store; arrays in memory (in_memory) or read per episode from zarr."""
 
-    def __init__(self, path: Path, group: zarr.Group, info: StoreInfo, in_memory: bool):
+    def __init__(self, path: Path | str, group: zarr.Group, info: StoreInfo, in_memory: bool):
         self.path = path
         self.info = info
         self.in_memory = in_memory
@@ -169,11 +182,11 @@ class DatasetStore:
 
 # ---------------------------------------------------------------------- open + validate
 
-def _fail(path: Path, key: str, why: str) -> DatasetError:
+def _fail(path: Path | str, key: str, why: str) -> DatasetError:
     return DatasetError(f"{path}: {key}: {why}")
 
 
-def _check_array(path: Path, group: zarr.Group, key: str, dtype: str, shape: tuple) -> zarr.Array:
+def _check_array(path: Path | str, group: zarr.Group, key: str, dtype: str, shape: tuple) -> zarr.Array:
     """shape: expected full shape with None for a free axis."""
     try:
         arr = group[key]
@@ -189,7 +202,7 @@ def _check_array(path: Path, group: zarr.Group, key: str, dtype: str, shape: tup
     return arr
 
 
-def _attr(path: Path, attrs: dict, name: str, kind: type | tuple[type, ...]):
+def _attr(path: Path | str, attrs: dict, name: str, kind: type | tuple[type, ...]):
     if name not in attrs:
         raise _fail(path, f"attrs[{name!r}]", f"missing ({L.ATTRS.get(name, '')})")
     value = attrs[name]
@@ -199,12 +212,18 @@ def _attr(path: Path, attrs: dict, name: str, kind: type | tuple[type, ...]):
 
 
 def read_info(path: str | os.PathLike) -> tuple[zarr.Group, StoreInfo]:
-    """Open a store read-only and validate everything except the big per-episode arrays' values."""
-    path = Path(path)
-    if not (path / ".zgroup").exists():
+    """Open a store read-only (a local folder or an fsspec URL) and validate everything except the big
+    per-episode arrays' values."""
+    url = remote.is_url(path)
+    path = str(path) if url else Path(path)
+    try:
+        present = remote.has_group(path) if url else (path / ".zgroup").exists()
+    except (OSError, remote.RemoteDatasetError) as exc:
+        raise DatasetError(f"{path}: cannot be reached: {exc}") from exc
+    if not present:
         raise DatasetError(f"{path}: not a zarr format-{L.ZARR_FORMAT} store (no .zgroup)")
     try:
-        group = zarr.open_group(str(path), mode="r", zarr_format=L.ZARR_FORMAT)
+        group = remote.open_group(path) if url else zarr.open_group(str(path), mode="r", zarr_format=L.ZARR_FORMAT)
     except Exception as exc:  # zarr raises many types for a broken store
         raise DatasetError(f"{path}: cannot be opened as a zarr group: {exc}") from exc
     attrs = dict(group.attrs)
@@ -294,7 +313,7 @@ def open_store(path: str | os.PathLike, in_memory: bool | None = None) -> Datase
         nbytes = sum(int(np.prod(group[f"meta/{k}"].shape)) * np.dtype(group[f"meta/{k}"].dtype).itemsize
                      for k in L.META_KEYS)
         in_memory = nbytes <= _memory_budget()
-    return DatasetStore(Path(path), group, info, in_memory)
+    return DatasetStore(info.path, group, info, in_memory)
 
 
 # ---------------------------------------------------------------------- torch dataset

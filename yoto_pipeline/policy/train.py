@@ -144,6 +144,11 @@ def _threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
+def _store_name(location) -> str:
+    """augmented.zarr or plain.zarr, for a local path or a URL alike."""
+    return str(location).rstrip("/").rsplit("/", 1)[-1]
+
+
 def lr_at(step: int, total: int, base: float, warmup: int) -> float:
     """Linear warm-up, then cosine decay to 0 (Diffusion Policy's schedule), as a pure function of the
     step so that a resumed run needs no scheduler state."""
@@ -191,7 +196,7 @@ def train(dataset_dir: str | os.PathLike, task_spec: TaskSpec | LoadedTask, meth
     out.mkdir(parents=True, exist_ok=True)
     data = prepare_data(dataset_dir, spec, config)
     info = data.store.info
-    fingerprint = hashlib.sha256("|".join([config.digest(), info.dataset_version, info.path.name,
+    fingerprint = hashlib.sha256("|".join([config.digest(), info.dataset_version, _store_name(info.path),
                                            data.episodes_hash]).encode()).hexdigest()[:16]
     o = config.optim
     steps_per_epoch = math.ceil(len(data) / o.batch_size)
