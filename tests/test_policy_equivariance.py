@@ -1,10 +1,14 @@
 """SIM(3) equivariance of the BiDP / EquiBot encoder and of the whole policy: rotate, translate and
 scale the cloud (and the proprioception with it) and the features and predicted keyposes
-transform accordingly, to numerical tolerance. DP3 is the control: it is not equivariant, and the
-same check catches that."""
+transform accordingly, to numerical tolerance. The encoder is checked under any rotation, with the
+up vector rotated too; the policy keeps up at the table normal, so it is checked under rotations
+about it (the tabletop's symmetry). The frame is also stable: clouds of objects moved a little get
+frames turned a little (the frozen random-VN frame is not, and the check catches it). DP3 is the
+control: it is not equivariant, and the same check catches that."""
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from dataset_fixtures import small_config, toy_async, write_store
 from yoto_pipeline.dataset.reader import PolicyDataset, open_store
@@ -24,9 +28,13 @@ def store(tmp_path_factory):
                                   multiplier=1, num_points=64, dense_horizon=16))
 
 
-def _similarity(seed, dtype):
+def _similarity(seed, dtype, about_up: bool = False):
+    """A random similarity; about_up: its rotation is about the world z (the policy's up)."""
     rng = np.random.default_rng(seed)
-    Q = torch.tensor(random_rotation(rng), dtype=dtype)
+    if about_up:
+        Q = torch.tensor(Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).as_matrix(), dtype=dtype)
+    else:
+        Q = torch.tensor(random_rotation(rng), dtype=dtype)
     lam = float(rng.uniform(0.5, 2.0))
     t = torch.tensor(rng.uniform(-1, 1, 3), dtype=dtype)
     return Q, lam, t
@@ -49,13 +57,14 @@ def _move_feats(f, Q, lam, t):
 
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
-@pytest.mark.parametrize("knn,frame", [(0, "frozen"), (4, "learned")])
+@pytest.mark.parametrize("knn,frame", [(0, "gravity"), (4, "gravity"), (0, "frozen"), (4, "learned")])
 def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     torch.manual_seed(0)
     enc = SIM3Encoder(hidden=16, layers=4, knn=knn, frame=frame).to(dtype)
     pts = torch.from_numpy(store.clouds("object")[:3]).to(dtype)
     Q, lam, t = _similarity(1, dtype)
-    a, b = enc(pts), enc(pts @ Q.T * lam + t)
+    up = torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
+    a, b = enc(pts, up), enc(pts @ Q.T * lam + t, Q @ up)
     torch.testing.assert_close(b.center, a.center @ Q.T * lam + t, atol=tol, rtol=0)
     torch.testing.assert_close(b.scale, a.scale * lam, atol=tol, rtol=0)
     torch.testing.assert_close(b.frame, Q @ a.frame, atol=tol, rtol=0)
@@ -66,6 +75,39 @@ def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     torch.testing.assert_close(torch.linalg.det(a.frame), torch.ones(3, dtype=dtype), atol=1e-6, rtol=0)
     perm = torch.randperm(pts.shape[1], generator=torch.Generator().manual_seed(2))
     torch.testing.assert_close(enc(pts[:, perm]).invariant, a.invariant, atol=tol * 10, rtol=0)
+
+
+def _frame_yaw(enc, clouds: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        R = enc.pose(torch.from_numpy(clouds))[2].numpy()
+    return np.degrees(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+
+
+@pytest.mark.parametrize("frame,stable", [("gravity", True), ("frozen", False)])
+def test_frame_follows_small_object_moves(store, frame, stable):
+    """Each object of each cloud moved by up to 2 cm and turned by up to 8 deg about the table normal,
+    independently (the quick profile's augmentation): a stable frame turns by about as much."""
+    torch.manual_seed(0)
+    enc = SIM3Encoder(hidden=16, layers=4, knn=0, frame=frame)
+    rng = np.random.default_rng(4)
+    clouds, labels = store.clouds("object"), store.array("meta/point_object")
+    base, jumps = _frame_yaw(enc, clouds), []
+    for _ in range(8):
+        moved = clouds.copy()
+        for e in range(len(clouds)):
+            for o in np.unique(labels[e]):
+                sel = labels[e] == o
+                c = moved[e, sel].mean(0)
+                Rz = Rotation.from_euler("z", rng.uniform(-8, 8), degrees=True).as_matrix()
+                moved[e, sel] = (moved[e, sel] - c) @ Rz.T + c + np.r_[rng.uniform(-0.02, 0.02, 2), 0.0]
+        d = (_frame_yaw(enc, moved.astype(np.float32)) - base + 180) % 360 - 180
+        jumps.append(np.abs(d))
+    worst = float(np.max(jumps))
+    # measured: gravity 5.7 deg at worst, frozen 34.6 deg
+    if stable:
+        assert worst < 12.0, worst
+    else:
+        assert worst > 25.0, worst
 
 
 def _policy(store, method):
@@ -87,7 +129,7 @@ def _policy(store, method):
 def test_policy_predictions_transform_with_the_cloud(store, method):
     model, cfg, layout, data = _policy(store, method)
     pts, st = data["points"][:2], data["state"][:2]
-    Q, lam, t = _similarity(3, torch.float32)
+    Q, lam, t = _similarity(3, torch.float32, about_up=True)
     out = model.predict(pts, st, torch.Generator().manual_seed(5))
     moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
     expect = _move_feats(out, Q, lam, t)
@@ -103,13 +145,12 @@ def test_loaded_policy_plan_is_equivariant(store):
     policy = LoadedPolicy(model, cfg, layout, {"dataset": {"version": "x"}}, trace=True)
     assert policy.traced
     cloud, state = store.clouds("object")[1], store.initial_state()[1]
-    Q, lam, t = _similarity(7, torch.float64)
+    Q, lam, t = _similarity(7, torch.float64, about_up=True)
     Qn, tn = Q.numpy(), t.numpy()
     a = policy.plan(cloud, state, seed=3)
     st = _move_state(torch.from_numpy(state[None].astype(np.float64)), Q, lam, t)[0].numpy()
     b = policy.plan(cloud @ Qn.T * lam + tn, st, seed=3)
     np.testing.assert_allclose(b.paired[..., :3], a.paired[..., :3] @ Qn.T * lam + tn, atol=1e-4)
-    from scipy.spatial.transform import Rotation
     Ra = Rotation.from_rotvec(a.paired[..., 3:6].reshape(-1, 3)).as_matrix()
     Rb = Rotation.from_rotvec(b.paired[..., 3:6].reshape(-1, 3)).as_matrix()
     np.testing.assert_allclose(Rb, Qn @ Ra, atol=1e-4)
@@ -123,7 +164,7 @@ def test_loaded_policy_plan_is_equivariant(store):
 def test_dp3_is_not_equivariant(store):
     model, cfg, layout, data = _policy(store, "dp3")
     pts, st = data["points"][:2], data["state"][:2]
-    Q, lam, t = _similarity(3, torch.float32)
+    Q, lam, t = _similarity(3, torch.float32, about_up=True)
     out = model.predict(pts, st, torch.Generator().manual_seed(5))
     moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
     assert (moved[..., :3] - _move_feats(out, Q, lam, t)[..., :3]).abs().max() > 1e-2

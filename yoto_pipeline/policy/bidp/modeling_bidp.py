@@ -2,8 +2,9 @@
 keypose of the task from the first observation (object-only cloud + proprioception).
 
 Equivariance by canonicalization: the SIM(3) encoder gives the cloud's centroid c, RMS radius s and
-an equivariant rotation R (by default from a small vector-neuron network kept at its seeded
-initialization, see SIM3Encoder). Every vector the network sees or returns is expressed in that
+an equivariant rotation R (by default the gravity frame: the cloud's principal horizontal axis,
+signed by its third moment, and the table normal; see SIM3Encoder, which also says why a frame
+from a randomly initialized VN network failed). Every vector the network sees or returns is expressed in that
 frame -- R^T (p - c) / s for positions, R^T v for the rotation columns of actions and
 proprioception -- so the U-Net works on invariant numbers, and mapping its output back with R, s,
 c makes the predicted keyposes transform exactly as the cloud does (positions lam Q p + t,
@@ -15,7 +16,7 @@ the equivariance, and it gives each keypose's variation across demonstrations th
 range (one scalar per step, the alternative that needs no frame, leaves the few centimetres a
 keypose moves by at a tenth of the range: on the overfit test it ended 300 steps at 1-2 cm instead
 of 2 mm). Because the frame is
-frozen by default (SIM3Encoder), mu and sigma are fitted once on the whole training set; with a
+fixed by default (SIM3Encoder), mu and sigma are fitted once on the whole training set; with a
 learned frame they are running statistics (momentum STATS_MOMENTUM, BatchNorm-style) from that
 fit on. Either way they are buffers, so they travel with the weights and the EMA.
 """

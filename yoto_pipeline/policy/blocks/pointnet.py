@@ -3,10 +3,20 @@ PointNet (plain, world frame).
 
 SIM3Encoder canonicalizes the cloud by its centroid c and RMS radius s, so what it computes from
 (x - c) / s is invariant to translation and scale; the vector-neuron backbone is rotation
-equivariant; a learned equivariant frame R (two VN output vectors, Gram-Schmidt) turns the vector
-features into invariant ones (R^T z). Under x -> lam Q x + t: c -> lam Q c + t, s -> lam s,
-R -> Q R, z -> Q z, invariant features unchanged. The policy expresses actions in the same frame
-((p - c) / s, then R^T), which makes the whole policy SIM(3)-equivariant.
+equivariant; an equivariant frame R turns the vector features into invariant ones (R^T z). Under
+x -> lam Q x + t (with the up vector -> Q up): c -> lam Q c + t, s -> lam s, R -> Q R, z -> Q z,
+invariant features unchanged. The policy expresses actions in the same frame ((p - c) / s, then
+R^T), which makes the whole policy SIM(3)-equivariant; with the up vector fixed to the table
+normal (the world's z), that is every rotation about gravity, the symmetry of a tabletop and of
+the geometric augmentation.
+
+The frame must also be *stable*: similar clouds must get similar frames, or the same keypose lands
+at unrelated frame coordinates in neighbouring demonstrations. A frame read off a randomly
+initialized VN network ("frozen") is equivariant but not stable: on pull_drawer's quick dataset
+(objects moved by <= 2 cm and 8 deg) it jumped by 40-180 deg between episodes, and BiDP then
+planned 0.3 m off on training episodes. The default "gravity" frame is [u, up x u, up], u the
+principal horizontal axis of the cloud, its sign set by the third moment along it (along the
+minor axis when that one is clearly larger): on the same dataset it follows the objects' yaw.
 """
 from __future__ import annotations
 
@@ -84,38 +94,65 @@ class VNPointNet(nn.Module):
         return self.out(pooled)                                              # (B, 3, C)
 
 
+# the minor axis decides the frame's sign only when its third moment is this much larger than the
+# major axis' (a cloud mirror-symmetric about its minor axis, e.g. a cylinder's visible half)
+MINOR_SIGN_RATIO = 4.0
+
+
+def gravity_frame(x: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+    """(B, N, 3) centred cloud, (B, 3) up vectors -> (B, 3, 3) frames with columns [u, up x u, up]:
+    u the principal axis of the cloud's components orthogonal to up, signed by the third moment.
+    Equivariant: rotating cloud and up by Q rotates the frame by Q (exactly, away from clouds whose
+    horizontal spread is isotropic or whose third moments vanish, where no frame is stable)."""
+    up = up / up.norm(dim=-1, keepdim=True)
+    h = x - (x * up[:, None]).sum(-1, keepdim=True) * up[:, None]           # horizontal parts
+    cov = h.transpose(1, 2) @ h / x.shape[1]                                 # (B, 3, 3), up in its kernel
+    u = torch.linalg.eigh(cov).eigenvectors[..., 2]                          # largest eigenvalue
+    v = torch.cross(up, u, dim=-1)
+    a = ((h * u[:, None]).sum(-1) ** 3).mean(dim=1)
+    b = ((h * v[:, None]).sum(-1) ** 3).mean(dim=1)
+    sign = torch.where(a.abs() * MINOR_SIGN_RATIO >= b.abs(), torch.sign(a), torch.sign(b))
+    sign = torch.where(sign == 0, torch.ones_like(sign), sign)[:, None]
+    return torch.stack([u * sign, v * sign, up], dim=-1)
+
+
 class SIM3Encoder(nn.Module):
     """Centroid/scale canonicalization + VN PointNet + equivariant frame.
 
+    frame "gravity" (default): gravity_frame of the canonical cloud about the up vector (a buffer,
+    the world's z; forward(points, up) takes another, e.g. to check full SO(3) equivariance).
     frame "frozen": the frame comes from a small VN PointNet of its own that keeps its seeded initial
-    weights -- a fixed, smooth, equivariant function of the cloud. Actions and proprioception are
-    expressed in this frame, so it must not move while the policy learns: with a trained frame
-    every step re-rotates the regression targets, and on the overfit benchmark (tests) the
-    position error after 300 steps was ~1.5x that of the frozen one. frame "learned": the frame
+    weights -- equivariant and fixed, but not stable (module docstring). frame "learned": the frame
     head reads the trained features (targets then drift with it; the policy tracks running
-    statistics)."""
+    statistics). Actions and proprioception are expressed in the frame, so it must not move while
+    the policy learns: gravity and frozen frames do not."""
 
-    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, frame: str = "frozen", frame_hidden: int = 16):
+    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, frame: str = "gravity", frame_hidden: int = 16):
         super().__init__()
-        if frame not in ("frozen", "learned"):
-            raise ValueError(f"frame must be 'frozen' or 'learned', got {frame!r}")
+        if frame not in ("gravity", "frozen", "learned"):
+            raise ValueError(f"frame must be 'gravity', 'frozen' or 'learned', got {frame!r}")
         self.hidden = hidden
         self.frame_mode = frame
         self.backbone = VNPointNet(hidden, layers, knn)
+        self.register_buffer("up", torch.tensor([0.0, 0.0, 1.0]))
+        self.frame_net = None
         if frame == "frozen":
             self.frame_net = VNPointNet(frame_hidden, 3, 0)
             self.frame_head = VNLinear(frame_hidden, 2)
             for p in list(self.frame_net.parameters()) + list(self.frame_head.parameters()):
                 p.requires_grad_(False)
-        else:
-            self.frame_net = None
+        elif frame == "learned":
             self.frame_head = VNLinear(hidden, 2)
 
     @property
     def invariant_dim(self) -> int:
         return 3 * self.hidden
 
-    def _frame(self, x: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+    def _frame(self, x: torch.Tensor, z: torch.Tensor | None, up: torch.Tensor | None = None) -> torch.Tensor:
+        if self.frame_mode == "gravity":
+            with torch.no_grad():
+                up = self.up.to(x.dtype) if up is None else up.to(x.dtype)
+                return gravity_frame(x, up.expand(x.shape[0], 3) if up.dim() == 1 else up)
         if self.frame_net is not None:
             with torch.no_grad():
                 f = self.frame_head(self.frame_net(x))                       # (B, 3, 2)
@@ -123,15 +160,18 @@ class SIM3Encoder(nn.Module):
             f = self.frame_head(self.backbone(x) if z is None else z)
         return gram_schmidt(f[..., 0], f[..., 1])                            # (B, 3, 3)
 
-    def pose(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(center, scale, frame) alone; with the frozen frame this skips the backbone (normalizer fit)."""
+    def pose(self, points: torch.Tensor, up: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(center, scale, frame) alone; with a gravity or frozen frame this skips the backbone
+        (normalizer fit)."""
         x, center, scale = canonicalize(points)
-        return center, scale, self._frame(x, None)
+        if self.frame_mode == "learned":
+            return center, scale, self._frame(x, self.backbone(x))
+        return center, scale, self._frame(x, None, up)
 
-    def forward(self, points: torch.Tensor) -> EquivariantCode:
+    def forward(self, points: torch.Tensor, up: torch.Tensor | None = None) -> EquivariantCode:
         x, center, scale = canonicalize(points)
         z = self.backbone(x)                                                 # (B, 3, C)
-        frame = self._frame(x, z)
+        frame = self._frame(x, z, up)
         inv = torch.einsum("bij,bic->bjc", frame, z).reshape(z.shape[0], -1)
         return EquivariantCode(center, scale, frame, z, inv)
 
