@@ -62,3 +62,55 @@ def test_fit_rejects_points_no_hand_explains():
     rng = np.random.default_rng(0)
     junk = rng.uniform(-0.2, 0.2, (6, 3))
     assert fit_hand(junk, "L", config=HandFitConfig()) is None
+
+
+def _turned(R, t, shape, hand, axis_deg, move):
+    """The markers after turning the hand by axis_deg (rotation vector, degrees) about its wrist and
+    moving it by move."""
+    pts = glove.marker_layout(shape, hand) @ R.T + t
+    turn = Rotation.from_rotvec(np.radians(axis_deg)).as_matrix()
+    R2 = turn @ R
+    t2 = (t - pts[0]) @ turn.T + pts[0] + np.asarray(move)
+    return R2, t2, glove.marker_layout(shape, hand) @ R2.T + t2
+
+
+def test_two_markers_carry_the_previous_fit():
+    R, t, shape = _pose(4)
+    prior = fit_hand(glove.marker_layout(shape, "R") @ R.T + t, "R")
+    assert prior is not None
+    wrist, index = glove.MARKERS.index("wrist"), glove.MARKERS.index("index_tip")
+    # a turn about an axis square to the wrist-index line: two markers show all of it
+    line = prior.markers[index] - prior.markers[wrist]
+    axis = np.cross(line, [0.0, 0.0, 1.0])
+    axis = 15.0 * axis / np.linalg.norm(axis)
+    R2, t2, pts = _turned(R, t, shape, "R", axis, (0.03, -0.01, 0.02))
+    two = np.full((6, 3), np.nan)
+    two[[wrist, index]] = pts[[wrist, index]]
+    assert fit_hand(two, "R") is None                       # no prior: two markers are not enough
+    fit = fit_hand(two, "R", prior)
+    assert fit is not None and fit.used.sum() == 2
+    assert np.linalg.norm(fit.position - t2) < 0.001        # as well as the prior itself was fitted
+    assert np.degrees(Rotation.from_matrix(fit.rotation.T @ R2).magnitude()) < 0.5
+    wrong = two.copy()
+    wrong[index] += 0.03 * line / np.linalg.norm(line)       # 3 cm longer than the hand can be
+    assert fit_hand(wrong, "R", prior) is None
+
+
+def test_two_markers_and_a_ray_fix_the_roll():
+    from yoto_pipeline.perception.hand_fit import Rays
+    R, t, shape = _pose(5)
+    t = np.array([0.05, -0.02, 0.6])                        # in front of a camera at the origin
+    prior = fit_hand(glove.marker_layout(shape, "L") @ R.T + t, "L")
+    wrist, index, thumb = (glove.MARKERS.index(m) for m in ("wrist", "index_tip", "thumb_tip"))
+    line = prior.markers[index] - prior.markers[wrist]
+    R2, t2, pts = _turned(R, t, shape, "L", 12.0 * line / np.linalg.norm(line), (0.0, 0.0, 0.0))  # a roll
+    two = np.full((6, 3), np.nan)
+    two[[wrist, index]] = pts[[wrist, index]]
+    carried = fit_hand(two, "L", prior)                     # the roll is invisible to two markers
+    assert np.degrees(Rotation.from_matrix(carried.rotation.T @ R2).magnitude()) > 8.0
+    uv = np.full((6, 2), np.nan)
+    uv[thumb] = pts[thumb, :2] / pts[thumb, 2]
+    fit = fit_hand(two, "L", prior, rays=Rays(uv, np.eye(3), np.zeros(3)))
+    assert fit is not None
+    assert np.degrees(Rotation.from_matrix(fit.rotation.T @ R2).magnitude()) < 2.0
+    assert np.linalg.norm(fit.position - t2) < 0.003

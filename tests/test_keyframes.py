@@ -172,6 +172,21 @@ def test_synchronous_far_apart_keyframes_are_densified(loaded):
     assert off.count == 2
 
 
+def test_synchronous_jump_of_one_hand_while_the_other_stays_still_is_no_keyframe(loaded):
+    task = loaded["uncover_lid"]  # synchronous
+    tracks = _still_tracks(140)
+    for h in ("L", "R"):
+        _move(tracks[h], 10, 30, (0.0, 0.0, -0.08))            # both hands: keyframe at 30
+    tau = np.clip((np.arange(140) - 60) / 8, 0, 1)
+    jump = (tau ** 3 * (10 - 15 * tau + 6 * tau ** 2))[:, None] * np.array([0.015, 0.012, 0.0])
+    tracks["L"].center_3d[:] = tracks["L"].center_3d + jump    # L alone: 2 cm in 8 frames at 60-68
+    kf = extract_keyframes(tracks, task)
+    assert kf.frames == [30], kf.frames
+    tracks["R"].center_3d[:] = tracks["R"].center_3d + jump    # both hands do it: a keyframe
+    both = extract_keyframes(tracks, task)
+    assert both.frames[0] == 30 and len(both.frames) == 2 and abs(both.frames[1] - 68) <= 2, both.frames
+
+
 def test_keyposes_in_camera_frame_match_world(loaded):
     task = loaded["pull_drawer"]
     obs = box_observation(task)

@@ -39,13 +39,14 @@ LOCAL = {h: glove.marker_layout(SHAPE, h) for h in ("L", "R")}
 HIDDEN = (0.0, 0.0, -5.0)
 
 
-def _glove_xml(hand: str) -> str:
+def _glove_xml(hand: str, local: dict | None = None) -> str:
+    local = LOCAL if local is None else local
     g = " ".join(str(c) for c in glove.GLOVE_BASE_RGB) + " 1"
     vis = 'contype="0" conaffinity="0" group="2"'
     out = [f'<body name="glove_{hand}" mocap="true" pos="{HIDDEN[0]} {HIDDEN[1]} {HIDDEN[2]}">',
            f'<geom type="box" pos="0 0 -0.1" size="0.035 0.008 0.045" rgba="{g}" {vis}/>',
            f'<geom type="capsule" fromto="0 0 -0.2 0 0 -0.4" size="0.018" rgba="{g}" {vis}/>']
-    for m, p in zip(glove.MARKERS, LOCAL[hand]):
+    for m, p in zip(glove.MARKERS, local[hand]):
         c = " ".join(str(v) for v in glove.PALETTES[hand][m])
         if m != "wrist":
             base = np.array([p[0] * 0.8, 0.0, -0.06])
@@ -68,10 +69,12 @@ def _rot(approach, jaw, twist_deg=0.0):
 
 
 class GloveScene:
-    def __init__(self):
+    def __init__(self, shape: glove.HandShape = SHAPE):
         self.task = load_task(FIXTURE)
         scene = build_scene(self.task)
-        xml = scene.xml.replace("</worldbody>", _glove_xml("L") + _glove_xml("R") + "</worldbody>")
+        self.local = {h: glove.marker_layout(shape, h) for h in ("L", "R")}
+        xml = scene.xml.replace("</worldbody>", _glove_xml("L", self.local) + _glove_xml("R", self.local)
+                                + "</worldbody>")
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
@@ -242,6 +245,25 @@ def test_touch_without_closing_is_contact_not_a_grasp(scene, tmp_path):
     assert not with_objects["R"].grip.any()
     d = with_objects["R"].contact_distance
     assert np.nanmin(d[8:14]) < 0.02 and np.nanmin(d[:3]) > 0.08
+
+
+def test_an_empty_fist_is_closed_without_contact(tmp_path):
+    """Both hands clenched to empty fists (glove.CLOSED_EMPTY) move through the air touching nothing:
+    contact cannot see it, the fitted articulation does: the grip is closed, nothing is touched. (The
+    open hands of the other tests never read closed.)"""
+    fists = GloveScene(glove.CLOSED_EMPTY)
+    try:
+        frames = [fists.render({h: p for h, p in poses.items() if h == "R" or p is not None})
+                  for poses in _motion(14)]
+        raw = fists.write_raw_video(tmp_path / "raw_fists", frames)
+    finally:
+        fists.renderer.close()
+    tracks = track_hands(raw, "glove", None)
+    for h in ("L", "R"):
+        seen = tracks[h].detected & np.isfinite(tracks[h].articulation[:, 0])
+        assert seen.sum() >= 8, (h, seen)
+        assert np.nanmax(tracks[h].articulation[seen, 0]) < 0.04, tracks[h].articulation[:, 0]
+        assert tracks[h].grip[seen].all() and not tracks[h].touching.any(), (h, tracks[h].grip)
 
 
 def test_frame_size_mismatch_names_frame_and_stream(scene, tmp_path):

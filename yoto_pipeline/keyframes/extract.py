@@ -9,8 +9,9 @@ Heuristics, all on the tracked hands (never on the task's teaching block):
    differ by step_z standard errors and min_step_m, or turn by min_step_deg); a run with a deep
    speed minimum inside is split there. A motion departs and arrives where a(t) crosses
    arrival_ratio x its peak: the arrival frame is a keyframe of that hand.
-2. Gripper-state changes (debounced) belong to the keyframe whose pause they fall in or shortly
-   precede, if no other keyframe lies between; a change while the hand moves belongs to the
+2. Gripper-state changes (debounced) belong to the keyframe whose pause they fall in, shortly
+   precede, or shortly follow while the next motion sets in (nearer to it than to the next arrival),
+   if no other keyframe lies between; a change while the hand moves belongs to the
    arrival of that motion (a late or early reading of the grasp); any other change is a keyframe
    of its own.
 3. Synchronous tasks: both hands move together, so motions are found on the two hands' activity
@@ -79,7 +80,9 @@ class ExtractionConfig:
     grip_settle_max_s: float = 0.6     # ...shorter than this,
     grip_settle_max_m: float = 0.03    # moving less than this
     grip_settle_max_deg: float = 25.0  # and turning less than this is the fingers settling, no arrival
-    grip_absorb_before_s: float = 0.6  # a grip change this long before an arrival belongs to it
+    grip_absorb_before_s: float = 0.6  # a grip change this long before an arrival belongs to it,
+    grip_absorb_after_s: float = 0.35  # and one this soon after it, nearer to it than to the next (the
+                                       # fingers close at the pick pose while the lift sets in)
     densify: bool = True
     densify_path_m: float = 0.30       # synchronous tasks: at most this much hand path between keyframes
     densify_rotation_deg: float = 120.0
@@ -87,6 +90,7 @@ class ExtractionConfig:
     grasp_distance_m: float = 0.06     # a closing hand grasps the nearest object within this distance
     lifted_m: float = 0.015            # an object whose lowest point is this high is carried in the air
     max_object_points: int = 1500
+    min_observed_markers: int = 2      # synchronous tasks weigh each hand's activity where it is observed
 
 
 # --------------------------------------------------------------------------- per-hand signals
@@ -96,6 +100,8 @@ class HandMotion:
     """One hand's filtered track and motion signals (all arrays over the T frames)."""
     hand: str
     valid: np.ndarray          # (T,) measured (or interpolated by the tracker)
+    observed: np.ndarray       # (T,) valid and resting on at least min_observed_markers lifted markers
+                               # (a hand seen by one marker has its pose carried, not measured)
     position: np.ndarray       # (T, 3) gaps filled, glitches removed, smoothed
     quat: np.ndarray           # (T, 4) xyzw, sign-continuous, smoothed
     raw_position: np.ndarray   # (T, 3) gaps filled only
@@ -198,7 +204,14 @@ def hand_motion(track: Any, fps: float, hand: str, cfg: ExtractionConfig = Extra
     noise_rad = max(noise_rad, float(np.radians(cfg.min_jitter_deg)))
     grip = _debounce(np.nan_to_num(np.asarray(track.grip, float)).round().astype(int),
                      max(1, int(round(cfg.grip_min_run_s * fps))))
-    return HandMotion(hand, valid, pos, q, raw_pos, raw_q, med_pos, med_q, speed, angular, floor_v, floor_w,
+    kp = getattr(track, "keypoints_3d", None)
+    lifted = (np.isfinite(np.asarray(kp, float)).all(axis=2).sum(axis=1)
+              if kp is not None and np.ndim(kp) == 3 and len(kp) == n else None)
+    if lifted is not None and lifted.any():
+        observed = valid & (lifted >= cfg.min_observed_markers)
+    else:   # a track without its markers (a pose stream only): every valid frame counts
+        observed = valid.copy()
+    return HandMotion(hand, valid, observed, pos, q, raw_pos, raw_q, med_pos, med_q, speed, angular, floor_v, floor_w,
                       noise_m, noise_rad, activity, grip)
 
 
@@ -268,9 +281,12 @@ def step_significant(m: HandMotion, start: int, end: int, w: int, cfg: Extractio
 
 
 def motion_segments(activity: np.ndarray, fps: float, cfg: ExtractionConfig = ExtractionConfig(),
-                    movers: list[HandMotion] | None = None) -> list[Motion]:
+                    movers: list[HandMotion] | None = None, together: bool = False) -> list[Motion]:
     """The motions in an activity signal (see the module docstring). movers: the hand(s) whose pose
-    change must confirm each motion (min_displacement_m, the largest over them counts)."""
+    change must confirm each motion (the largest over them counts). together (synchronous tasks,
+    where both hands move into every keyframe): every mover measured over most of the motion must
+    also show activity above `high` itself; one hand's jump while the other, seen, stays still is
+    that hand's tracking, not a motion."""
     low, high = cfg.low, cfg.high
     runs = _runs(activity > low)
     gap = max(1, int(round(cfg.min_pause_s * fps)))
@@ -288,6 +304,9 @@ def motion_segments(activity: np.ndarray, fps: float, cfg: ExtractionConfig = Ex
             if e2 - s2 < min_len or peak <= high:
                 continue
             if movers:
+                if together and any(float(m.activity[s2:e2].max()) <= high for m in movers
+                                    if m.observed[s2:e2].mean() >= 0.5):
+                    continue
                 if not any(m.speed[s2:e2].max() >= cfg.min_peak_m_s or m.angular[s2:e2].max() >= cfg.min_peak_rad_s
                            for m in movers):
                     continue
@@ -404,6 +423,7 @@ class _Candidate:
     arms: str
     sources: list[str]
     pause_end: dict[str, int] = field(default_factory=dict)  # per moving hand: last frame of its pause
+    grip_at: dict[str, int] = field(default_factory=dict)    # per hand: frame of a grip change it owns
 
 
 def _next_start(motions: list[Motion], frame: int, n: int) -> int:
@@ -589,12 +609,14 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
     # 1. pauses
     segs: dict[str, list[Motion]] = {}
     if sync:
-        # both hands' evidence, each where it is measured (a gap filled by interpolation says nothing)
-        wl = motions["L"].valid.astype(float) + 1e-3
-        wr = motions["R"].valid.astype(float) + 1e-3
+        # both hands' evidence, each where it is observed (a gap filled by interpolation, or a pose
+        # carried on a single marker, says little)
+        wl = motions["L"].observed.astype(float) + 1e-3
+        wr = motions["R"].observed.astype(float) + 1e-3
         joint = (wl * motions["L"].activity + wr * motions["R"].activity) / (wl + wr)
         movers = [motions["L"], motions["R"]]
-        segs["LR"] = drop_grip_settling(motion_segments(joint, fps, cfg, movers=movers), movers, fps, cfg)
+        segs["LR"] = drop_grip_settling(motion_segments(joint, fps, cfg, movers=movers, together=True), movers,
+                                        fps, cfg)
         if cfg.hidden_steps:
             segs["LR"] = sorted(segs["LR"] + hidden_steps(movers, segs["LR"], n, fps, cfg), key=lambda m: m.end)
         cands = [_Candidate(s.end, "LR", ["pause"]) for s in segs["LR"]]
@@ -620,16 +642,22 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
 
     # 2. grip changes
     before = int(round(cfg.grip_absorb_before_s * fps))
+    absorb_after = int(round(cfg.grip_absorb_after_s * fps))
     grip_events = sorted((f, h, g) for h in HANDS for f, g in _grip_changes(motions[h]))
     for f, h, g in grip_events:
         owner = None
         for i, c in enumerate(cands):
             if h not in c.arms or "pause" not in c.sources:
                 continue
-            if c.frame - before <= f <= c.pause_end.get(h, c.frame):
+            later = [o.frame for o in cands if h in o.arms and o.frame > c.frame]
+            soon_after = (c.frame < f <= c.frame + absorb_after
+                          and (not later or later[0] - f > f - c.frame))
+            if c.frame - before <= f <= c.pause_end.get(h, c.frame) or soon_after:
                 between = [o for o in cands if min(f, c.frame) < o.frame < max(f, c.frame) and o is not c]
                 if not between:
                     owner = c
+                    if f > c.frame:
+                        owner.grip_at[h] = f
                     break
         if owner is None and motions[h].activity[f] >= cfg.low:
             # a change while the hand moves is a late or early reading of the grasp or release at
@@ -691,7 +719,8 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
                 R = _chordal_mean(m.raw_quat[use])
             else:
                 pos, R = m.position[c.frame], m.rotation(c.frame)
-            grip_frame = min(c.pause_end.get(h, c.frame) if moved else c.frame, nxt - 1, n - 1)
+            grip_frame = min(max(c.pause_end.get(h, c.frame), c.grip_at.get(h, -1)) if moved else c.frame,
+                             nxt - 1, n - 1)
             grip = "closed" if m.grip[max(grip_frame, c.frame)] else "open"
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, pos

@@ -7,7 +7,9 @@ reach, spread, finger angle), so three or more lifted markers determine the whol
 least-squares fit over the 9 parameters recovers the hidden markers, the centre (the layout's
 origin is the mean of the fingertips) and the orientation, the way a mocap system fits its marker
 model. The articulation is bounded to what a hand can do and pulled weakly toward the previous
-frame's, which keeps a three-marker fit well posed.
+frame's, which keeps a three-marker fit well posed. With the previous frame's fit as a prior, fewer
+suffice: two lifted markers and the left-view ray of a third, or two alone, the prior carried onto
+them (carry_fit: the roll about the line through them, which they cannot show, held).
 """
 from __future__ import annotations
 
@@ -28,6 +30,8 @@ SHAPE_SCALE = np.array([0.01, 0.01, np.radians(8.0)])   # prior stiffness: one u
 @dataclass(frozen=True)
 class HandFitConfig:
     min_markers: int = 3
+    min_lifted_with_rays: int = 2    # with the previous frame's fit as prior, this many lifted markers and
+                                     # rays of left-view-only markers making min_markers in all suffice
     loss_scale_m: float = 0.003      # soft-L1 knee: residuals beyond it count linearly
     prior_weight_m: float = 0.002    # articulation prior, in metres of residual per SHAPE_SCALE
     max_rms_m: float = 0.006         # a fit whose inlier residual is worse is rejected
@@ -195,6 +199,42 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
     return x, cost
 
 
+def carry_fit(prior: HandFit | None, points: np.ndarray, used: np.ndarray, hand: str,
+              config: HandFitConfig) -> HandFit | None:
+    """The previous frame's fit carried onto exactly two lifted markers: its articulation kept, its
+    rotation turned by the smallest rotation that takes the line between the two markers in the prior
+    onto the measured one (the roll about that line, which two markers cannot show, is the prior's),
+    placed on the two markers. None without a prior, for another number of markers, or when the
+    measured distance between the two differs from the prior's by more than outlier_m (one of them
+    is a wrong match, or the hand is another shape now)."""
+    if prior is None or int(used.sum()) != 2:
+        return None
+    i, j = np.flatnonzero(used)
+    v0 = prior.markers[j] - prior.markers[i]
+    v1 = points[j] - points[i]
+    n0, n1 = float(np.linalg.norm(v0)), float(np.linalg.norm(v1))
+    if n0 < 1e-3 or n1 < 1e-3 or abs(n1 - n0) > config.outlier_m:
+        return None
+    a, b = v0 / n0, v1 / n1
+    axis = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
+    if sin < 1e-9:
+        turn = np.eye(3) if cos > 0 else Rotation.from_rotvec(np.pi * _perpendicular(a)).as_matrix()
+    else:
+        turn = Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos)).as_matrix()
+    R = turn @ prior.rotation
+    local = layout(prior.shape, hand)
+    t = points[[i, j]].mean(axis=0) - (local[[i, j]] @ R.T).mean(axis=0)
+    model = local @ R.T + t
+    rms = float(np.sqrt(np.mean(np.sum((model[[i, j]] - points[[i, j]]) ** 2, axis=1))))
+    return HandFit(R, t, prior.shape.copy(), model, used.copy(), rms)
+
+
+def _perpendicular(v: np.ndarray) -> np.ndarray:
+    u = np.cross(v, [1.0, 0.0, 0.0] if abs(v[0]) < 0.9 else [0.0, 1.0, 0.0])
+    return u / np.linalg.norm(u)
+
+
 def _ray_errors(model: np.ndarray, rays: Rays | None, ray_used: np.ndarray) -> np.ndarray:
     out = np.zeros(len(model))
     if rays is not None and ray_used.any():
@@ -208,16 +248,27 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
     """Fit the glove model to (6, 3) world markers (NaN where not lifted) and, optionally, the rays
     of markers seen in the left image only; None when fewer than min_markers are lifted or no fit
     explains them. With a prior (the previous frame's fit) the fit starts there and only falls
-    back to generic starts when that fit is poor."""
+    back to generic starts when that fit is poor; with a prior, two lifted markers and no ray, the
+    prior is carried onto them (carry_fit)."""
     cfg = config or HandFitConfig()
     pts = np.asarray(points, float)
     used = np.isfinite(pts).all(axis=1)
     ray_used = (np.zeros(len(pts), bool) if rays is None
                 else np.isfinite(rays.uv).all(axis=1) & ~used)
     prior_params = prior.params if prior is not None else None
-    for _ in range(1 + cfg.max_outliers):   # further passes without the marker the last one calls an outlier
-        if used.sum() < cfg.min_markers:
-            return None
+
+    def enough() -> bool:
+        if used.sum() >= cfg.min_markers:
+            return True
+        # two lifted markers leave the roll about the line through them free: a ray of a third marker
+        # fixes it, the previous fit's articulation the fingers (no prior: no such fit)
+        return (prior is not None and used.sum() >= cfg.min_lifted_with_rays
+                and used.sum() + ray_used.sum() >= cfg.min_markers)
+
+    drops = 0
+    while True:   # further passes without the marker the last one calls an outlier
+        if not enough():
+            return carry_fit(prior, pts, used, hand, cfg)
         best = None
         for x0 in _initial_guesses(pts, used, hand, prior_params):
             x0 = x0.copy()
@@ -232,11 +283,18 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
         model = _model(best[0], hand)
         err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
         ray_err = _ray_errors(model, rays, ray_used)
-        if (ray_used & (ray_err > cfg.outlier_m)).any():
+        if drops < cfg.max_outliers and (ray_used & (ray_err > cfg.outlier_m)).any():
             ray_used = ray_used & ~(ray_err == ray_err[ray_used].max())
+            drops += 1
             continue
-        if (used & (err > cfg.outlier_m)).any() and used.sum() - 1 >= cfg.min_markers:
+        rms = float(np.sqrt(np.mean(err[used] ** 2)))
+        # a marker far off the fit, or a fit too poor overall (a wrong match the articulation partly
+        # absorbed): the worst marker is dropped and the fit redone, while enough remain
+        if (drops < cfg.max_outliers and ((used & (err > cfg.outlier_m)).any() or rms > cfg.max_rms_m)
+                and used.sum() - 1 >= max(cfg.min_lifted_with_rays, 1)
+                and (used.sum() - 1 >= cfg.min_markers or prior is not None)):
             used = used & ~(err == err[used].max())
+            drops += 1
             continue
         break
     rms = float(np.sqrt(np.mean(err[used] ** 2)))

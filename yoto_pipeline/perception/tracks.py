@@ -63,6 +63,8 @@ class TrackingConfig:
     fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
     closed_reach_m: float = 0.079                     # fitted reach at most this: fingers drawn in (a grasp
                                                       # reaches <= 0.075), not spread open (0.085)
+    clenched_reach_m: float = 0.04                    # ... at most this: an empty fist (nothing between the
+                                                      # fingers), a closed gripper touching nothing
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -77,7 +79,7 @@ class HandTrack:
     markers of keypoints_3d filled by rigid motion from other frames; center_3d (T, 3) stereo centre
     (mean of the fingertips); center_mono_3d (T, 3) monocular-only centre; rotation (T, 3, 3) TCP-
     equivalent orientation; grip (T,) 1 closed (grasping: touched an object and closed the fingers on
-    it) / 0 open; touching (T,) in contact with an object, grasping or not (a press, a push); articulation (T, 3) the
+    it; or the fingers clenched to an empty fist) / 0 open; touching (T,) in contact with an object, grasping or not (a press, a push); articulation (T, 3) the
     fitted glove model's reach (m), spread (m) and finger angle (rad), NaN where not fitted; contact_distance (T, 5) fingertip to object
     distance (NaN where not measured); interpolated (T,) centre or rotation filled over a short gap.
     """
@@ -521,7 +523,8 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 c["mono"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["dist"].append(np.full(len(FINGERTIP_IDX), np.nan))
                 held = contact.update(hand, None, None, None)[0]
-                grips[hand].append(held and contact.grasping(hand))
+                fist = last_fit[hand] is not None and last_fit[hand].shape[0] <= cfg.clenched_reach_m
+                grips[hand].append((held and contact.grasping(hand)) or fist)
                 touches[hand].append(held)
                 continue
             c["kp"].append(d.keypoints.copy())
@@ -567,11 +570,18 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             # cabinet held down, a drawer pushed shut) and stays open, as a gripper would. Contact and
             # the fitted articulation together, never the shape alone. A grasped object's cloud is
             # carried by the whole fitted hand, not by whichever markers happen to be in view.
+            # A fist clenched with nothing in it (far tighter than spread fingers, and no object between
+            # them) is a closed gripper too, touching or not: contact alone cannot see it (a hand
+            # pressing flaps or a lid with closed fingers). Where no recent fit shows the fingers (they
+            # are hidden), their last fitted articulation holds: fingers do not open unseen.
             recent = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
-            drawn_in = recent is not None and recent.shape[0] <= cfg.closed_reach_m
+            shape = recent.shape if recent is not None else (last_fit[hand].shape if last_fit[hand] is not None
+                                                             else None)
+            drawn_in = shape is not None and shape[0] <= cfg.closed_reach_m
+            clenched = shape is not None and shape[0] <= cfg.clenched_reach_m
             closed, dist = contact.update(hand, now if fit is not None else lifted[hand], tips, stereo,
                                           drawn_in if recent is not None else None)
-            grips[hand].append(closed and drawn_in)
+            grips[hand].append((closed and drawn_in) or clenched)
             touches[hand].append(closed)
             c["dist"].append(dist)
         if callable(progress) and progress is not True:
