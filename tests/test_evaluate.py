@@ -187,8 +187,7 @@ def test_incompatible_policies_are_refused_with_the_reason():
     mask = tuple(tuple(m) for m in DRAWER.spec.motion_mask)
     motion = SimpleNamespace(task="pull_drawer", motion_mask=list(mask))
     dense = SimpleNamespace(layout=ActionLayout("dense", "paired", mask, False, 64))
-    with pytest.raises(EvaluationError, match="unsupported_actions"):
-        check_compatible(motion, dense, "pull_drawer", "bidp_table3_id1")
+    check_compatible(motion, dense, "pull_drawer", "dp3")          # dense plans run as waypoints (dense.py)
     other = SimpleNamespace(layout=ActionLayout("keyframes", "reorganized", mask[:-1], False))
     with pytest.raises(EvaluationError, match="mask_mismatch"):
         check_compatible(motion, other, "pull_drawer", "bidp")

@@ -4,7 +4,9 @@
   placement, the rollout's keypose edit) passes every substep; a plan whose first keypose sits in
   the table fails at the first substep with the executor's cause, keyframe and arm. The two
   stand-ins compute their plans from the trial's scene; they stand in for a policy only to
-  test the trial machinery apart from training quality.
+  test the trial machinery apart from training quality. The same for dense plans (DP3): the TCP
+  trajectory a rollout at the trial's placement executed, resampled as the dataset stores it,
+  passes; sunk into the table it fails.
 - End to end (slow): a tiny BiDP trained here on real rollouts of the fixture, evaluated for the
   protocol's 2 trials: report files, every failed trial with a cause, and the same bytes twice.
 """
@@ -53,6 +55,40 @@ class EditedTeaching:
         self.calls.append((np.asarray(cloud).shape, np.asarray(state).shape, seed))
         return PolicyPlan(paired=self.paired, per_arm={}, sequence=self.paired, kind="keyframes",
                           arrangement="paired")
+
+
+class ExecutedTrajectory:
+    """Plans the dense trajectory an auto-rollout at the trial's placement executed (H steps, the
+    layout of meta/dense_action), optionally with the left arm's whole path `sink_m` lower."""
+    observation, num_points = "object", 64
+
+    def __init__(self, motion, trial, sink_m: float = 0.0):
+        from yoto_pipeline.proliferate.rollout import execute_rollout, rollout_arrays
+
+        rollout = execute_rollout(TASK, motion, trial.instances, trial.pose2d(), None, video=False)
+        assert rollout.success
+        arrays = rollout_arrays(rollout)
+        P = arrays.dense_poses.copy()
+        P[:, 0, 2, 3] -= sink_m
+        self.paired = np.stack([poses_to_actions(P[:, i], arrays.dense_grip[:, i]) for i in range(2)], axis=1)
+
+    def plan(self, cloud, state, seed=0):
+        return PolicyPlan(paired=self.paired, per_arm={}, sequence=self.paired, kind="dense", arrangement="paired")
+
+
+def test_a_dense_plan_runs_as_waypoints_and_is_scored_in_order(motion):
+    trial = plan_trials(TASK.spec, "quick", "stand_in")[0]
+    good = ExecutedTrajectory(motion, trial)
+    assert good.paired.shape == (64, 2, 7)
+    res, _ = run_trial(TASK, motion, good, trial)
+    assert res.success and res.length == 2 and res.failure is None, res
+    assert all("after waypoint" in s.detail for s in res.substeps)
+
+    bad = ExecutedTrajectory(motion, trial, sink_m=0.12)
+    res, _ = run_trial(TASK, motion, bad, trial)
+    assert not res.success and res.length == 0 and res.failure is not None
+    assert res.failure.substep == "lift_block" and res.failure.detail
+    assert [s.passed for s in res.substeps] == [False, False]
 
 
 def test_a_right_plan_passes_and_a_wrong_one_fails_with_its_cause(motion):

@@ -15,7 +15,8 @@ run_trial(task, injected, policy, trial) follows the auto-rollout's code path
    predicted keyposes with IK and ruckig under the motion mask (inject.execute_scored: the
    BimanualExecutor, Eq. 2 split -- an arm executes only the keyframes the injected motion gives
    it), scoring every substep at its end keyframe CALVIN-style (the run stops at the first failed
-   substep).
+   substep). A dense plan ((H, 2, 7), DP3 and Table III's dense rows) runs as waypoints on the same
+   executor, its substeps scored in order after every waypoint (dense.py).
 
 Which object each executed keypose refers to (the contacts the executor's collision checks accept
 as intended: fingers on the object being grasped) is the injected motion's anchor at that keyframe
@@ -33,7 +34,7 @@ from scipy.spatial.transform import Rotation
 from ..dataset.pointcloud import grouped_fps
 from ..dataset.writer import poses_to_states
 from ..motion.errors import MotionError
-from ..motion.keyposes import ArmTarget, BimanualKeyframe
+from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
 from ..perception.errors import PerceptionError
 from ..policy.errors import PolicyError
 from ..policy.inference import LoadedPolicy, PolicyPlan
@@ -43,6 +44,7 @@ from ..spec.loader import LoadedTask
 from ..world.robot import ARMS
 from ..world.scene import build_scene
 from . import EvaluationError
+from .dense import dense_waypoints, execute_dense_scored
 from .metrics import calvin_length
 from .protocol import TrialSpec
 from .report import SubstepResult, TrialFailure, TrialResult
@@ -83,8 +85,8 @@ def predicted_keyframes(injected: InjectedMotion, plan: PolicyPlan) -> list[Bima
     motion's Eq. 2 split at the predicted poses and grips, referring to the injected anchors."""
     K = injected.keyframe_count
     if plan.kind != "keyframes":
-        raise EvaluationError(f"a {plan.kind} plan is not a keypose sequence; dense-action policies are not "
-                              f"executed by this evaluator", reason="unsupported_actions")
+        raise EvaluationError(f"a {plan.kind} plan is not a keypose sequence; dense plans go through "
+                              f"dense.dense_waypoints", reason="unsupported_actions")
     if plan.paired.shape != (K, len(ARMS), 7):
         raise EvaluationError(f"the plan has shape {plan.paired.shape}, the task {K} keyframes x 2 arms x 7",
                               reason="plan_shape")
@@ -105,10 +107,9 @@ def check_compatible(injected: InjectedMotion, policy: LoadedPolicy, task: str, 
         raise EvaluationError(f"the policy was trained on motion mask {policy.layout.motion_mask}, the injected "
                               f"motion has {mask}; retrain on this task's dataset", task=task, method=method,
                               reason="mask_mismatch")
-    if policy.layout.kind != "keyframes":
-        raise EvaluationError(f"the policy predicts {policy.layout.kind} actions (Table III ids 1-2); this evaluator "
-                              f"executes keypose plans only: leave its checkpoint out", task=task, method=method,
-                              reason="unsupported_actions")
+    if policy.layout.kind not in ("keyframes", "dense"):
+        raise EvaluationError(f"the policy predicts {policy.layout.kind!r} actions; this evaluator executes keypose "
+                              f"and dense plans", task=task, method=method, reason="unsupported_actions")
     if injected.task != task:
         raise EvaluationError(f"the injected motion is of task {injected.task!r}", task=task, method=method,
                               reason="invalid_input")
@@ -148,7 +149,10 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
     try:
         cloud = policy_cloud(obs, policy.observation, policy.num_points, len(names))
         plan = policy.plan(cloud, state, seed=trial.plan_seed)
-        keyframes = predicted_keyframes(injected, plan)
+        if plan.kind == "dense":
+            keyframes = dense_waypoints(injected, plan.paired, scene_frames(scene, data))
+        else:
+            keyframes = predicted_keyframes(injected, plan)
     except (PolicyError, EvaluationError, ValueError) as exc:
         reason = getattr(exc, "reason", "plan")
         return failed_before_execution("plan" if reason == "error" else reason, str(exc), int(len(obs[0]))), video
@@ -156,8 +160,9 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
     if video is not None:
         video(0, data)   # the start, so that a trial whose first move is refused still shows its scene
     try:
-        result, substeps = execute_scored(task, scene, keyframes, data, on_frame=rec.on_frame if video else None,
-                                          frame_every=dense_every if video else 0, on_keyframe=rec.on_keyframe)
+        scored = execute_dense_scored if plan.kind == "dense" else execute_scored
+        result, substeps = scored(task, scene, keyframes, data, on_frame=rec.on_frame if video else None,
+                                  frame_every=dense_every if video else 0, on_keyframe=rec.on_keyframe)
     except MotionError as exc:
         k = exc.keyframe
         sub = next((s.name for s in spec.substeps if k is None or s.end_keyframe - 1 >= k), sub_names[-1])
@@ -169,7 +174,8 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
     issues = execution_issues(result, substeps, spec.substeps)
     passed = [s.passed for s in substeps]
     length = calvin_length(passed)
-    success = result.completed and length == len(substeps)
+    # a dense plan stops once its last substep passed (dense.py), so it need not complete
+    success = length == len(substeps) and (result.completed or plan.kind == "dense")
     failure = None
     if not success:
         first_sub = next((s for s in substeps if not s.passed), None)
