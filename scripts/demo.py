@@ -1,7 +1,8 @@
 """`make demo`: materialize every asset of one task's group on the persistent Dagster instance, then
 print where the results are.
 
-    python scripts/demo.py [--task pull_drawer] [--specs DIR] [--runs DIR] [--dagster-home DIR]
+    python scripts/demo.py [--task pull_drawer] [--profile quick] [--methods bidp] [--specs DIR] [--runs DIR]
+                           [--dagster-home DIR]
 
 Defaults: task_specs/ (or $YOTO_TASK_SPECS), runs/ (or $YOTO_RUNS), dagster_home/ (or $DAGSTER_HOME),
 created with deploy/dagster.sqlite.yaml when missing. Runs appear in `make ui` afterwards.
@@ -34,6 +35,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="run output folder (default: $YOTO_RUNS or runs/)")
     ap.add_argument("--dagster-home", default=os.environ.get("DAGSTER_HOME") or str(REPO / "dagster_home"),
                     help="persistent Dagster instance folder (default: $DAGSTER_HOME or dagster_home/)")
+    ap.add_argument("--profile", default="quick",
+                    help="training profile of the task file (rollout count, augmentation, epochs, trials)")
+    ap.add_argument("--methods", default="bidp",
+                    help="comma-separated checkpoint partitions to train and evaluate, or 'all' (training.methods)")
     args = ap.parse_args(argv)
 
     specs, runs, home = (Path(p).expanduser().resolve() for p in (args.specs, args.runs, args.dagster_home))
@@ -70,19 +75,37 @@ def main(argv: list[str] | None = None) -> int:
     from yoto_pipeline.proliferate.rollout import select_partitions
 
     task = names[args.task]
-    quick = task.spec.training.profiles["quick"]
+    if args.profile not in task.spec.training.profiles:
+        print(f"demo: {task.path.name} has no training profile {args.profile!r}; it has "
+              f"{sorted(task.spec.training.profiles)}", file=sys.stderr)
+        return 2
+    profile = task.spec.training.profiles[args.profile]
+    known = list(task.spec.training.methods)
+    methods = known if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in known]
+    if unknown or not methods:
+        print(f"demo: methods {unknown or methods} are not in {task.path.name}'s training.methods {known}",
+              file=sys.stderr)
+        return 2
     graph = defs.resolve_asset_graph()
     order = [k for k in graph.toposorted_asset_keys if k in set(keys)]
     # consecutive unpartitioned assets run together; a partitioned one runs once per partition the
-    # quick profile uses (the rollouts it keeps, BiDP's checkpoint); blocking checks stop the chain
+    # profile uses (the rollouts it keeps, the chosen methods' checkpoints); blocking checks stop the chain
     def demo_partitions(key) -> list[str]:
         stage = key.path[-1]
         if stage == "rollouts":
-            return select_partitions(task.spec, quick.max_rollouts)
+            return select_partitions(task.spec, profile.max_rollouts)
         if stage == "checkpoint":
-            methods = list(task.spec.training.methods)
-            return ["bidp"] if "bidp" in methods else methods[:1]
+            return methods
         return list(graph.get(key).partitions_def.get_partition_keys())
+
+    # the assets that read a profile get the chosen one
+    configured = {"augmented_dataset", "checkpoint", "eval_report"}
+
+    def run_config(selection) -> dict:
+        ops = {f"{args.task}__{k.path[-1]}": {"config": {"profile": args.profile}}
+               for k in selection if k.path[-1] in configured}
+        return {"loggers": {"console": {"config": {"log_level": "INFO"}}}, **({"ops": ops} if ops else {})}
 
     plan: list[tuple[list, str | None]] = []
     batch: list = []
@@ -103,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"demo: materializing {label}", flush=True)
             result = dg.materialize([*defs.assets, *(defs.asset_checks or [])], resources=defs.resources,
                                     instance=instance, selection=selection, partition_key=pkey,
-                                    raise_on_error=False, tags={"yoto/entry": "make demo"},
-                                    run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}})
+                                    raise_on_error=False, tags={"yoto/entry": "make demo", "yoto/profile": args.profile},
+                                    run_config=run_config(selection))
             runs_done.append(result.run_id)
             failed_checks = [ev for ev in result.get_asset_check_evaluations() if not ev.passed]
             if not result.success or failed_checks:
