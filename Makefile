@@ -12,6 +12,8 @@ export YOTO_RUNS := $(RUNS)
 DAGSTER_HOME_DIR ?= $(or $(DAGSTER_HOME),$(CURDIR)/dagster_home)
 TASK_SPECS ?= $(or $(YOTO_TASK_SPECS),$(CURDIR)/task_specs)
 TASK ?= pull_drawer
+PROFILE ?= quick
+METHODS ?= bidp
 UI_HOST ?= 127.0.0.1
 UI_PORT ?= 3000
 
@@ -39,7 +41,7 @@ dagster-home:
 # Materializes every asset of the $(TASK) group; prints where the results are (runs/$(TASK)/...).
 demo: setup dagster-home
 	DAGSTER_HOME=$(DAGSTER_HOME_DIR) YOTO_TASK_SPECS=$(TASK_SPECS) \
-	  $(BIN)/python scripts/demo.py --task $(TASK) --runs $(RUNS)
+	  $(BIN)/python scripts/demo.py --task $(TASK) --profile $(PROFILE) --methods $(METHODS) --runs $(RUNS)
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -5,7 +5,8 @@ TCPs' trajectory over the whole task, H evenly timed steps of [pos, rotvec, grip
 The plan runs on the same executor as the keypose plans (IK, ruckig or straight lines while
 holding, collision checks, physical grasps), as a sequence of waypoints: per step, a target for
 each arm that moved at least WAYPOINT_MIN_M / WAYPOINT_MIN_DEG since its last target or changed its
-grip (the trajectory's pauses add no waypoints). Which object a waypoint refers to (whose contacts
+grip (the trajectory's pauses add no waypoints); the scene settles only where a gripper changes
+and at the end, so the waypoints pass through. Which object a waypoint refers to (whose contacts
 the collision checks accept as intended) is the nearest of the anchor frames that arm works on in
 the injected motion: the task's structure, as for keypose plans.
 
@@ -86,9 +87,10 @@ def dense_waypoints(injected: InjectedMotion, dense: np.ndarray,
             targets[a] = ArmTarget(T, grip, anchor_object(ref), ref)
             last[a] = (T, grip)
         if targets:
-            out.append(BimanualKeyframe(len(out), targets))
+            out.append(BimanualKeyframe(len(out), targets, settle=False))
     if not out:
         raise EvaluationError("the dense plan never moves an arm", reason="plan")
+    out[-1] = BimanualKeyframe(out[-1].index, out[-1].targets, settle=True)   # the end settles before scoring
     return out
 
 

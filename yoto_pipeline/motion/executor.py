@@ -733,7 +733,7 @@ class BimanualExecutor:
             elif opening:
                 self._step(data, self.close_steps, counters, on_frame, frame_every)
             # --- settle
-            remaining = self.settle_steps
+            remaining = self.settle_steps if kf.settle or closing or opening else 0
             while remaining > 0:
                 chunk = min(remaining, self.monitor_every or remaining)
                 self._step(data, chunk, counters, on_frame, frame_every)

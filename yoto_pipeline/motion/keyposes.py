@@ -35,10 +35,12 @@ class ArmTarget:
 @dataclass(frozen=True)
 class BimanualKeyframe:
     """One keyframe of a bimanual sequence: targets for the arms that move (the motion mask);
-    an arm without a target holds its pose and gripper."""
+    an arm without a target holds its pose and gripper. settle False: a pass-through waypoint (a
+    dense plan's), where the scene does not settle unless a gripper changes."""
     index: int
     targets: dict[str, ArmTarget]
     t: float | None = None
+    settle: bool = True
 
     @property
     def arms(self) -> str:
