@@ -1,8 +1,8 @@
 """`make demo`: materialize every asset of one task's group on the persistent Dagster instance, then
 print where the results are.
 
-    python scripts/demo.py [--task pull_drawer] [--profile quick] [--methods bidp] [--specs DIR] [--runs DIR]
-                           [--dagster-home DIR]
+    python scripts/demo.py [--task pull_drawer] [--profile quick] [--methods bidp] [--max-trials N]
+                           [--specs DIR] [--runs DIR] [--dagster-home DIR]
 
 Defaults: task_specs/ (or $YOTO_TASK_SPECS), runs/ (or $YOTO_RUNS), dagster_home/ (or $DAGSTER_HOME),
 created with deploy/dagster.sqlite.yaml when missing. Runs appear in `make ui` afterwards.
@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="training profile of the task file (rollout count, augmentation, epochs, trials)")
     ap.add_argument("--methods", default="bidp",
                     help="comma-separated checkpoint partitions to train and evaluate, or 'all' (training.methods)")
+    ap.add_argument("--max-trials", type=int, default=None,
+                    help="evaluate only the first N trials of each checkpoint's protocol (default: all)")
     args = ap.parse_args(argv)
 
     specs, runs, home = (Path(p).expanduser().resolve() for p in (args.specs, args.runs, args.dagster_home))
@@ -102,8 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     # the assets that read a profile get the chosen one
     configured = {"augmented_dataset", "checkpoint", "eval_report"}
 
+    def op_config(stage: str) -> dict:
+        if stage == "eval_report" and args.max_trials is not None:
+            return {"profile": args.profile, "max_trials": args.max_trials}
+        return {"profile": args.profile}
+
     def run_config(selection) -> dict:
-        ops = {f"{args.task}__{k.path[-1]}": {"config": {"profile": args.profile}}
+        ops = {f"{args.task}__{k.path[-1]}": {"config": op_config(k.path[-1])}
                for k in selection if k.path[-1] in configured}
         return {"loggers": {"console": {"config": {"log_level": "INFO"}}}, **({"ops": ops} if ops else {})}
 
