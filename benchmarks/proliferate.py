@@ -13,9 +13,12 @@ stores), and random batches of 64 episodes are read back from the paper store th
 --verify N re-executes N augmented episodes in simulation (objects placed as the transform says,
 the augmented keyposes) and counts those whose substeps all pass.
 
-Table 1 (rollouts): verified rollouts per minute, successes, mean wall seconds per phase.
+Table 1 (rollouts): verified rollouts per minute, successes, mean wall seconds per phase, the
+workers' CPU seconds per rollout and the rate they allow when the workers have their cores to
+themselves (workers x 60 / CPU s: on a shared machine the wall-clock rate is the other jobs' too).
 Table 2 (datasets): augmented demonstrations per second of the transform + zarr write (and with
-the per-rollout reach check), bytes per demonstration, random-batch read rate.
+the per-rollout reach check, also by CPU time), the reach check's seconds, bytes per
+demonstration, random-batch read rate.
 """
 from __future__ import annotations
 
@@ -33,6 +36,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+# Mesa's software rasterizer renders in the calling thread: with every core busy with a worker, its
+# helper threads only add CPU (a 320x240 frame: 13 ms of CPU instead of 20; 640x480: 27 instead of 48)
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 import numpy as np  # noqa: E402
 
@@ -42,20 +48,41 @@ _W: dict = {}
 
 def _init(task_file: str, injected_dir: str) -> None:
     from yoto_pipeline.proliferate.inject import InjectedMotion
+    from yoto_pipeline.proliferate.rollout import warm_up_rendering
     from yoto_pipeline.spec import load_task
     _W["task"] = load_task(task_file)
     _W["injected"] = InjectedMotion.load(injected_dir)
+    warm_up_rendering()
 
 
-def _warm(_: int) -> int:
+def _warm(key: str) -> int:
+    """A worker's warm-up (not timed): its GL context, the imports and first calls of the
+    perception stack (OpenCV, open3d), the video encoder -- one observation of a partition's scene."""
+    if _W.get("warm"):
+        return os.getpid()
+    import imageio_ffmpeg  # noqa: F401
+    from yoto_pipeline.proliferate.rollout import RolloutCamera, observe_initial, parse_partition
+    from yoto_pipeline.world.scene import build_scene
+    task = _W["task"]
+    grid, instances = parse_partition(task.spec, key)
+    poses = {n: task.spec.placement.objects[n].grid[grid[n]] for n in grid}
+    scene = build_scene(task, instances, poses)
+    camera = RolloutCamera(scene)
+    try:
+        observe_initial(task, scene, scene.make_data(), instances, poses, renderer=camera)
+    finally:
+        camera.close()
+    _W["warm"] = True
     return os.getpid()
 
 
 def _rollout(args: tuple[str, str, bool]) -> dict:
     from yoto_pipeline.proliferate.rollout import run_rollout
     key, out_dir, video = args
+    c0 = time.process_time()
     r = run_rollout(_W["task"], _W["injected"], key, out_dir, video=video)
-    return {"key": key, "success": r.success, "timings": r.timings, "summary": r.summary()}
+    return {"key": key, "success": r.success, "timings": {**r.timings, "cpu_s": time.process_time() - c0},
+            "summary": r.summary()}
 
 
 def _verify(args: tuple) -> bool:
@@ -105,7 +132,7 @@ def bench_task(name: str, args, root: Path) -> tuple[dict, list[dict]]:
     keys = select_partitions(task.spec, args.rollouts)
     ctx = mp.get_context("spawn")
     with ctx.Pool(args.workers, initializer=_init, initargs=(str(task_file), str(inj_dir))) as pool:
-        pool.map(_warm, range(args.workers * 2))
+        pool.map(_warm, [keys[0]] * (args.workers * 2), chunksize=1)
         t1 = time.perf_counter()
         results = pool.map(_rollout, [(k, str(root / name / "rollouts" / k), not args.no_video) for k in keys],
                            chunksize=1)
@@ -138,7 +165,7 @@ def bench_task(name: str, args, root: Path) -> tuple[dict, list[dict]]:
     row = {"task": name, "inject_s": inject_s, "replay": motion.substeps_passed, "n": len(keys), "ok": len(ok),
            "wall_s": wall, "per_min": len(ok) / wall * 60.0,
            "phases": {p: statistics.mean(r["timings"].get(p, 0.0) for r in results)
-                      for p in ("observe_s", "execute_s", "write_s", "total_s")},
+                      for p in ("observe_s", "execute_s", "write_s", "total_s", "cpu_s")},
            "fails": [r["summary"] for r in results if not r["success"]], "verified": verified}
     drows = []
     for prof, s in datasets.items():
@@ -148,6 +175,8 @@ def bench_task(name: str, args, root: Path) -> tuple[dict, list[dict]]:
                       "points": s.num_points, "episodes": s.augmented.episodes,
                       "write_rate": s.augmented.episodes / tm["augment_write_s"],
                       "with_reach_rate": s.augmented.episodes / (tm["augment_write_s"] + tm["reach_s"]),
+                      "cpu_rate": s.augmented.episodes / (tm["augment_write_cpu_s"] + tm["reach_cpu_s"]),
+                      "reach_s": tm["reach_s"],
                       "stage_rate": s.augmented.episodes / tm["total_s"],
                       "bytes": s.augmented.bytes / s.augmented.episodes, "read": read_rate(store)})
     return row, drows
@@ -182,20 +211,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"{args.workers} rollout workers, video {'off' if args.no_video else 'on'}\n")
     print("| task | replay substeps | rollouts ok / run | verified rollouts per minute | observe s | execute s "
-          "| write+video s | total s per rollout | augmented re-executed ok |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| write+video s | total s per rollout | CPU s per rollout | per minute, CPU-bound on the free cores "
+          "| augmented re-executed ok |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         p = r["phases"]
         v = "" if r["verified"] is None else f"{r['verified'][0]}/{r['verified'][1]}"
+        cpu_rate = min(args.workers, os.cpu_count() or 1) * 60.0 / p["cpu_s"] if p["cpu_s"] > 0 else 0.0
         print(f"| {r['task']} | {r['replay']} | {r['ok']}/{r['n']} | {r['per_min']:.1f} | {p['observe_s']:.2f} | "
-              f"{p['execute_s']:.2f} | {p['write_s']:.2f} | {p['total_s']:.2f} | {v} |")
+              f"{p['execute_s']:.2f} | {p['write_s']:.2f} | {p['total_s']:.2f} | {p['cpu_s']:.2f} | {cpu_rate:.1f} "
+              f"| {v} |")
     print("\n| task | profile | rollouts x multiplier | points | augmented demos/s (transform + zarr write) "
-          "| with reach check | whole stage | bytes/demo | random-batch read (episodes/s) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| with reach check | with reach check, CPU time | reach s | whole stage | bytes/demo "
+          "| random-batch read (episodes/s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for d in drows:
         print(f"| {d['task']} | {d['profile']} | {d['rollouts']} x {d['multiplier']} | {d['points']} | "
-              f"{d['write_rate']:.0f} | {d['with_reach_rate']:.0f} | {d['stage_rate']:.0f} | {d['bytes']:.0f} | "
-              f"{d['read']:.0f} |")
+              f"{d['write_rate']:.0f} | {d['with_reach_rate']:.0f} | {d['cpu_rate']:.0f} | {d['reach_s']:.3f} | "
+              f"{d['stage_rate']:.0f} | {d['bytes']:.0f} | {d['read']:.0f} |")
     if tmp is not None:
         tmp.cleanup()
     return 0 if all(r["ok"] for r in rows) else 1

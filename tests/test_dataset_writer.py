@@ -181,3 +181,29 @@ def test_point_sampling():
     assert len(idx) == 100 and set(labels[idx]) == {0, 1} and (labels[idx] == 1).sum() >= 10
     v = voxel_downsample(np.array([[0.0, 0, 0], [0.001, 0, 0], [0.02, 0, 0]]), 0.005)
     assert list(v) == [0, 2]
+
+
+def test_store_files_are_what_zarr_writes(tmp_path):
+    """The writer writes the store's files itself; every file -- group and array metadata, the
+    attributes, the chunks (the padded last one; the all-zero ones left out) -- equals what zarr's
+    own group, array and attribute writes give for the same rows."""
+    b = batch(130, 3)
+    b.object_transform[:] = 0.0        # an all-fill array: zarr stores no chunk of it
+    info = write_dataset(tmp_path / "w.zarr", split(b, (70, 60)), n_episodes=130, keyframes=K, num_points=P,
+                         n_objects=N_OBJ, attrs=ATTRS)
+    ref = tmp_path / "ref.zarr"
+    g = zarr.open_group(str(tmp_path / "w.zarr"), mode="r")
+    root = zarr.open_group(str(ref), mode="w", zarr_format=layout.ZARR_FORMAT)
+    from yoto_pipeline.dataset.writer import COMPRESSOR
+    for name in [*(f"data/{k}" for k in layout.DATA_KEYS), *(f"meta/{k}" for k in layout.META_KEYS)]:
+        src = g[name]
+        dst = root.create_array(name, shape=src.shape, chunks=src.chunks, dtype=src.dtype, compressors=COMPRESSOR,
+                                fill_value=0)
+        dst[:] = src[:]
+    root.attrs.update(dict(g.attrs))
+    mine, theirs = snapshot(tmp_path / "w.zarr"), snapshot(ref)
+    assert sorted(mine) == sorted(theirs)
+    assert "meta/object_transform/0.0.0" not in mine and not g["meta/object_transform"][:].any()
+    for k in theirs:
+        assert mine[k] == theirs[k], k
+    assert info.episodes == 130 and g.attrs["dataset_version"] == info.dataset_version

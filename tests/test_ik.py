@@ -2,25 +2,10 @@
 reports, and the reachable table region with the gripper pointing down."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from yoto_pipeline.motion import MotionError, arm_solvers, down_pose, pose_error
-from yoto_pipeline.spec import load_workcell
-
-WORKCELL = Path(__file__).parents[1] / "task_specs" / "workcell.yaml"
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return load_workcell(WORKCELL)
-
-
-@pytest.fixture(scope="module")
-def solvers(cell):
-    return arm_solvers(cell)
+from yoto_pipeline.motion import MotionError, down_pose, pose_error
 
 
 @pytest.mark.parametrize("arm", ["L", "R"])

@@ -131,3 +131,24 @@ def test_failing_rollout_is_reported_with_its_substep(lid_motion):
 def test_unverified_motion_is_refused(lid_motion):
     with pytest.raises(ProliferationError, match="unverified_motion"):
         run_rollout(LID, lid_motion.model_copy(update={"passed": False}), "g0__shoe_box")
+
+
+def test_rollout_camera_renders_what_the_scene_renderer_renders():
+    """A rollout renders its stereo pair and video frames in the process's one GL context
+    (RolloutCamera); the pixels are those of world.render.SceneRenderer (one GL context per size),
+    also after another model was rendered and closed in the same context."""
+    from yoto_pipeline.proliferate.rollout import RolloutCamera
+    from yoto_pipeline.world.render import SceneRenderer
+    spec = DRAWER.spec
+    for key in select_partitions(spec, 2):
+        grid, inst = parse_partition(spec, key)
+        scene = build_scene(DRAWER, inst, {n: spec.placement.objects[n].grid[grid[n]] for n in grid})
+        data = scene.make_data()
+        camera = RolloutCamera(scene)
+        try:
+            with SceneRenderer.for_scene(scene) as ref:
+                for cam in ("left", "right"):
+                    assert np.array_equal(camera.rgb(data, cam), ref.rgb(data, cam))
+                assert np.array_equal(camera.rgb(data, "left", 320, 240), ref.rgb(data, "left", 320, 240))
+        finally:
+            camera.close()

@@ -2,21 +2,12 @@
 straight joint-space segment, and time-scaled to arrive together."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from yoto_pipeline.motion import JointLimits, MotionError, plan_joint_trajectory, synchronize
-from yoto_pipeline.spec import load_workcell
 
-WORKCELL = Path(__file__).parents[1] / "task_specs" / "workcell.yaml"
 DT = 0.002
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return load_workcell(WORKCELL)
 
 
 @pytest.fixture(scope="module")

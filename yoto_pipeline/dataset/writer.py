@@ -11,8 +11,11 @@ the previous store untouched; the next writer of the same path removes partial f
 process is gone and, if a crash fell exactly between the two renames, first puts the previous
 store back.
 
-Arrays are created at their final shapes and written chunk-aligned (batches are buffered until
-whole chunks of data/* and meta/* are filled), so no chunk is read back and rewritten. Blosc-LZ4
+The store's files -- group and array metadata, chunks -- are written here, byte for byte what
+zarr-python writes for the same arrays (the tests compare), without zarr's per-call asynchronous
+machinery, which takes several times the encoding itself. Arrays have their final shapes from the
+start and are written chunk-aligned (batches are buffered until whole chunks of data/* and meta/*
+are filled), so no chunk is read back and rewritten. Blosc-LZ4
 with byte shuffle: fast enough for thousands of episodes per second, and deterministic (same
 episodes, same bytes). dataset_version is the sha256 of every array's bytes in key order.
 
@@ -21,6 +24,7 @@ The layout's encoders live here too: pose -> 7-d action, pose -> 13-d propriocep
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -28,7 +32,6 @@ from pathlib import Path
 
 import numcodecs
 import numpy as np
-import zarr
 
 from ..artifacts import publish_dir, temp_sibling
 from . import layout
@@ -48,27 +51,39 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     Vectorized Shepperd quaternion extraction (the largest of w, x, y, z is computed first, so it
     is stable near half turns); ~5x faster than scipy's checked conversion on large batches."""
     R = np.asarray(R, float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    lead = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
     tr = m00 + m11 + m22
-    cand = np.stack([tr, m00, m11, m22], axis=-1)
-    which = np.argmax(cand, axis=-1)
-    q = np.empty(R.shape[:-2] + (4,))
-    # w largest
-    s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2
-    qw = np.stack([0.25 * s, (R[..., 2, 1] - R[..., 1, 2]) / s, (R[..., 0, 2] - R[..., 2, 0]) / s,
-                   (R[..., 1, 0] - R[..., 0, 1]) / s], axis=-1)
-    s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2
-    qx = np.stack([(R[..., 2, 1] - R[..., 1, 2]) / s, 0.25 * s, (R[..., 0, 1] + R[..., 1, 0]) / s,
-                   (R[..., 0, 2] + R[..., 2, 0]) / s], axis=-1)
-    s = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-300)) * 2
-    qy = np.stack([(R[..., 0, 2] - R[..., 2, 0]) / s, (R[..., 0, 1] + R[..., 1, 0]) / s, 0.25 * s,
-                   (R[..., 1, 2] + R[..., 2, 1]) / s], axis=-1)
-    s = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-300)) * 2
-    qz = np.stack([(R[..., 1, 0] - R[..., 0, 1]) / s, (R[..., 0, 2] + R[..., 2, 0]) / s,
-                   (R[..., 1, 2] + R[..., 2, 1]) / s, 0.25 * s], axis=-1)
-    for i, cand_q in enumerate((qw, qx, qy, qz)):
-        sel = which == i
-        q[sel] = cand_q[sel]
+    which = np.argmax(np.stack([tr, m00, m11, m22], axis=-1), axis=-1)
+    q = np.empty((R.shape[0], 4))
+    # each matrix through the branch of its largest component only (the same arithmetic per matrix
+    # as computing all four and picking one)
+    sel = which == 0
+    if sel.any():
+        r = R[sel]
+        s = np.sqrt(np.maximum(1.0 + tr[sel], 1e-300)) * 2
+        q[sel] = np.stack([0.25 * s, (r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                           (r[:, 1, 0] - r[:, 0, 1]) / s], axis=-1)
+    sel = which == 1
+    if sel.any():
+        r = R[sel]
+        s = np.sqrt(np.maximum(1.0 + r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2], 1e-300)) * 2
+        q[sel] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, 0.25 * s, (r[:, 0, 1] + r[:, 1, 0]) / s,
+                           (r[:, 0, 2] + r[:, 2, 0]) / s], axis=-1)
+    sel = which == 2
+    if sel.any():
+        r = R[sel]
+        s = np.sqrt(np.maximum(1.0 - r[:, 0, 0] + r[:, 1, 1] - r[:, 2, 2], 1e-300)) * 2
+        q[sel] = np.stack([(r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 0, 1] + r[:, 1, 0]) / s, 0.25 * s,
+                           (r[:, 1, 2] + r[:, 2, 1]) / s], axis=-1)
+    sel = which == 3
+    if sel.any():
+        r = R[sel]
+        s = np.sqrt(np.maximum(1.0 - r[:, 0, 0] - r[:, 1, 1] + r[:, 2, 2], 1e-300)) * 2
+        q[sel] = np.stack([(r[:, 1, 0] - r[:, 0, 1]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s,
+                           (r[:, 1, 2] + r[:, 2, 1]) / s, 0.25 * s], axis=-1)
+    q = q.reshape(*lead, 4)
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     q = np.where(q[..., :1] < 0, -q, q)                      # w >= 0: angle in [0, pi]
     v = q[..., 1:]
@@ -174,6 +189,28 @@ def recover_and_clean(target: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
+# --------------------------------------------------------------------------- zarr format 2, written directly
+
+def _write_json(path: Path, obj) -> None:
+    """A zarr format-2 metadata file as zarr-python writes it (2-space indented JSON)."""
+    path.write_text(json.dumps(obj, indent=2))
+
+
+def _write_group(folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_json(folder / ".zgroup", {"zarr_format": 2})
+    _write_json(folder / ".zattrs", {})
+
+
+def _array_metadata(shape: tuple, chunks: tuple, dtype: str) -> dict:
+    """.zarray of a C-order array with the writer's compressor and fill value 0 -- the file zarr's
+    create_array writes (tests/test_dataset_writer.py compares them byte for byte)."""
+    dt = np.dtype(dtype)
+    return {"shape": list(shape), "chunks": list(chunks), "dtype": dt.str,
+            "fill_value": 0.0 if dt.kind == "f" else 0, "order": "C", "filters": None,
+            "dimension_separator": ".", "compressor": COMPRESSOR.get_config(), "zarr_format": 2}
+
+
 # --------------------------------------------------------------------------- the writer
 
 class DatasetWriter:
@@ -217,15 +254,18 @@ class DatasetWriter:
         recover_and_clean(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = temp_sibling(self.path)
-        root = zarr.open_group(str(self.tmp), mode="w", zarr_format=layout.ZARR_FORMAT)
-        self._arrays = {}
-        for name, (shape, chunks, dtype) in self._shapes().items():
-            self._arrays[name] = root.create_array(name, shape=shape, chunks=chunks, dtype=dtype,
-                                                   compressors=COMPRESSOR, fill_value=0)
+        self._specs = self._shapes()
+        _write_group(self.tmp)
+        for name, (shape, chunks, dtype) in self._specs.items():
+            folder = self.tmp / name
+            if not (folder.parent / ".zgroup").exists():
+                _write_group(folder.parent)
+            folder.mkdir()
+            _write_json(folder / ".zarray", _array_metadata(shape, chunks, dtype))
+            _write_json(folder / ".zattrs", {})
             self._buffers[name] = []
             self._flushed[name] = 0
             self._hash[name] = hashlib.sha256()
-        self._root = root
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -289,9 +329,30 @@ class DatasetWriter:
             return
         block = np.concatenate(buf) if len(buf) > 1 else buf[0]
         start = self._flushed[name]
-        self._arrays[name][start:start + n_write] = block[:n_write]
+        self._write_chunks(name, start, block[:n_write])
         self._flushed[name] = start + n_write
         self._buffers[name] = [block[n_write:]] if n_write < len(block) else []
+
+    def _write_chunks(self, name: str, start: int, rows: np.ndarray) -> None:
+        """Rows [start, start + len(rows)) of an array, start chunk-aligned, as zarr format-2 chunk
+        files: each chunk (the last one padded with the fill value 0 to the full chunk shape)
+        Blosc-encoded into `<dir>/<i>.0...`, and chunks that hold only the fill value left out --
+        byte for byte what zarr writes (tests/test_dataset_writer.py compares), without zarr's
+        per-chunk asynchronous machinery (about 4x the time of the encoding itself)."""
+        shape, chunks, dtype = self._specs[name]
+        c = chunks[0]
+        folder = self.tmp / name
+        tail = ".0" * (len(shape) - 1)
+        for lo in range(0, len(rows), c):
+            part = rows[lo:lo + c]
+            if not part.any():
+                continue  # zarr's write_empty_chunks=False: an all-fill chunk is not stored
+            if len(part) < c:
+                full = np.zeros((c, *part.shape[1:]), dtype)
+                full[:len(part)] = part
+                part = full
+            key = f"{(start + lo) // c}{tail}"
+            (folder / key).write_bytes(COMPRESSOR.encode(np.ascontiguousarray(part, dtype)))
 
     def commit(self) -> DatasetInfo:
         if self.tmp is None:
@@ -299,13 +360,13 @@ class DatasetWriter:
         if self.written != self.E:
             self.abort()
             raise DatasetWriteError(f"{self.path}: {self.written} episodes written, the store was sized for {self.E}")
-        for name in self._arrays:
+        for name in self._specs:
             self._push(name, np.zeros((0,)), 1, final=True)
         version = hashlib.sha256()
         for name in sorted(self._hash):
             version.update(name.encode() + self._hash[name].digest())
         attrs = {**self.attrs, "schema": layout.SCHEMA, "dataset_version": version.hexdigest()[:16]}
-        self._root.attrs.update(attrs)
+        _write_json(self.tmp / ".zattrs", attrs)
         tmp = self.tmp
         publish_dir(tmp, self.path)
         self.tmp = None

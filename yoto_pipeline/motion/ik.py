@@ -8,10 +8,17 @@ motion.ik_rotation_tol_deg) is reported as a failed IKResult, never as a wrong p
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+
+try:
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:  # pragma: no cover - numpy without the private module
+    def _solve1(A, b, signature=None):
+        return np.linalg.solve(A, b)
 
 from ..spec.workcell import ArmMount, MotionSpec, RobotSpec, WorkcellSpec
 from ..world.robot import ARMS, build_pinocchio_arm
@@ -70,6 +77,26 @@ def pose_error(T: np.ndarray, target: np.ndarray) -> tuple[float, float]:
     return dp, float(angle)
 
 
+try:  # the ufunc np.clip calls (numpy >= 2 keeps it in numpy._core)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover
+    _clip = np.clip
+
+
+def _absmax(x: np.ndarray) -> float:
+    return float(np.maximum.reduce(np.abs(x)))
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.solve(A, b) of a square A and a vector b, by the same LAPACK gufunc, without
+    the wrapper's checks; a singular A (not expected: A is damped) goes through np.linalg.solve,
+    which raises."""
+    x = _solve1(A, b, signature="dd->d")
+    if not np.isfinite(x).all():
+        return np.linalg.solve(A, b)
+    return x
+
+
 class ArmIK:
     """Damped-least-squares IK of one arm's TCP (or another pinocchio frame), world coordinates."""
 
@@ -106,52 +133,65 @@ class ArmIK:
 
     # ------------------------------------------------------------------ solver
     def _descend(self, target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, int]:
-        """Damped least squares from q0; returns (q, position error, rotation error rad, iterations)."""
+        """Damped least squares from q0; returns (q, position error, rotation error rad, iterations).
+        (Written for the interpreter: the same arithmetic as the plain numpy formulation -- the same
+        LAPACK solve, sqrt of the dot product for the norms, the clip ufunc -- without the
+        per-call checks of the numpy wrappers, which cost more than the 6x6 algebra.)"""
         model, data, fid = self.model, self.data, self.frame_id
         p_t, R_t = target[:3, 3], target[:3, :3]
-        q = np.clip(np.asarray(q0, float).copy(), self.lower, self.upper)
+        lower, upper = self.lower, self.upper
+        lo_edge, hi_edge = lower + 1e-9, upper - 1e-9
+        q = _clip(np.asarray(q0, float).copy(), lower, upper)
         eye = np.eye(6)
-        best = (q.copy(), np.inf, np.inf)
+        best_q, best_p, best_r = q.copy(), np.inf, np.inf
         last_improvement = 0
         it = 0
+        pos_done, rot_done = self.position_tol * 0.1, self.rotation_tol_rad * 0.1
+        max_step = self.max_step_rad
+        fk, jac, log3 = pin.framesForwardKinematics, pin.computeFrameJacobian, pin.log3
+        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         for it in range(1, self.max_iterations + 1):
-            pin.framesForwardKinematics(model, data, q)
+            fk(model, data, q)
             M = data.oMf[fid]
             e = np.empty(6)
             e[:3] = p_t - M.translation
-            e[3:] = pin.log3(R_t @ M.rotation.T)
-            ep, er = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
-            if ep + er < 0.99 * (best[1] + best[2]):
+            e[3:] = log3(R_t @ M.rotation.T)
+            ep_v, er_v = e[:3], e[3:]
+            ep, er = math.sqrt(ep_v.dot(ep_v)), math.sqrt(er_v.dot(er_v))
+            if ep + er < 0.99 * (best_p + best_r):
                 last_improvement = it
-            if ep + er < best[1] + best[2]:
-                best = (q.copy(), ep, er)
+            if ep + er < best_p + best_r:
+                best_q, best_p, best_r = q.copy(), ep, er
             elif it - last_improvement > 30:
                 break  # stalled (a local minimum against the limits): let the next seed try
-            if ep <= self.position_tol * 0.1 and er <= self.rotation_tol_rad * 0.1:
+            if ep <= pos_done and er <= rot_done:
                 return q, ep, er, it
-            J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            J = jac(model, data, q, fid, frame)
             # Damping grows with the error: large steps far away, Gauss-Newton close to the target.
             lam = self.damping + 0.05 * min(1.0, ep + 0.3 * er)
             # Active set: a joint resting on a limit whose step would push it further out gets its
             # Jacobian column removed, so the others do the work instead of a wasted, clamped step.
+            at_lo, at_hi = q <= lo_edge, q >= hi_edge
+            limited = bool(at_lo.any() or at_hi.any())
             free = np.ones(J.shape[1], bool)
             for _ in range(J.shape[1]):
                 Jf = J[:, free]
                 dq = np.zeros(J.shape[1])
-                dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam * lam * eye, e)
-                blocked = free & (((q <= self.lower + 1e-9) & (dq < 0)) | ((q >= self.upper - 1e-9) & (dq > 0)))
+                dq[free] = Jf.T @ _solve(Jf @ Jf.T + lam * lam * eye, e)
+                if not limited:
+                    break
+                blocked = free & ((at_lo & (dq < 0)) | (at_hi & (dq > 0)))
                 if not blocked.any():
                     break
                 free &= ~blocked
-            n = np.abs(dq).max()
-            if n > self.max_step_rad:
-                dq *= self.max_step_rad / n
-            q_new = np.clip(q + dq, self.lower, self.upper)
-            if np.abs(q_new - q).max() < 1e-12:
+            n = _absmax(dq)
+            if n > max_step:
+                dq *= max_step / n
+            q_new = _clip(q + dq, lower, upper)
+            if _absmax(q_new - q) < 1e-12:
                 break  # stuck against a limit
             q = q_new
-        q, ep, er = best
-        return q, ep, er, it
+        return best_q, best_p, best_r, it
 
     def solve(self, target: np.ndarray, q_seed: np.ndarray | None = None,
               rng: np.random.Generator | None = None, n_seeds: int | None = None,

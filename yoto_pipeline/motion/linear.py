@@ -98,10 +98,9 @@ class CartesianTrajectory:
         return q, d1 * sd[0], self.d2(s) * sd[0] ** 2 + d1 * sa[0]
 
     def sample(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = max(1, int(np.ceil(self.duration / dt - 1e-9)))
-        times = np.minimum(np.arange(1, n + 1) * dt, self.duration)
-        prof = np.array([[v[0] for v in self.s_profile.at(float(t))[:2]] for t in times])
-        s, sd = np.clip(prof[:, 0], 0.0, 1.0), prof[:, 1]
+        # the profile at every step (JointTrajectory.sample: the same times, at()'s arithmetic)
+        times, P, SD = self.s_profile.sample(dt)
+        s, sd = np.clip(P[:, 0], 0.0, 1.0), SD[:, 0]
         Q = np.clip(self.spline(s), self.limits.lower, self.limits.upper)
         Q[s >= 1.0] = self.q_goal
         V = self.d1(s) * sd[:, None]

@@ -90,8 +90,19 @@ class JointTrajectory:
         times = np.minimum(np.arange(1, n + 1) * dt, self.duration)
         Q = np.empty((n, len(self.q_goal)))
         V = np.empty_like(Q)
-        for i, t in enumerate(times):
-            Q[i], V[i], _ = self.at(float(t))
+        if self._profile is None or self.profile_duration <= 0.0:
+            for i, t in enumerate(times):
+                Q[i], V[i], _ = self.at(float(t))
+            return times, Q, V
+        # at(t) for every t, its clamp and scaling done once for all (the same arithmetic)
+        s = self.time_scale
+        tp = np.minimum(np.maximum(times / s, 0.0), self.profile_duration)
+        at_time = self._profile.at_time
+        for i, t in enumerate(tp.tolist()):
+            p, v, _ = at_time(t)
+            Q[i] = p
+            V[i] = v
+        V /= s
         return times, Q, V
 
     def path_sample_count(self, max_joint_step_rad: float) -> int:
@@ -109,7 +120,11 @@ class JointTrajectory:
         apart in every joint."""
         n = self.path_sample_count(max_joint_step_rad)
         times = np.linspace(0.0, self.duration, n + 1)
-        return times, np.array([self.at(float(t))[0] for t in times])
+        if self._profile is None or self.profile_duration <= 0.0:
+            return times, np.array([self.at(float(t))[0] for t in times])
+        tp = np.minimum(np.maximum(times / self.time_scale, 0.0), self.profile_duration)   # at()'s clamp
+        at_time = self._profile.at_time
+        return times, np.array([at_time(t)[0] for t in tp.tolist()])
 
 
 def plan_joint_trajectory(q_start: np.ndarray, q_goal: np.ndarray, limits: JointLimits) -> JointTrajectory:

@@ -16,7 +16,12 @@ cells say, as the partition's instances, and
 3. executes the edited sequence (the Eq. 2 split) and scores every substep CALVIN-style;
 4. records both arms' 13-d proprioception at the start of every keyframe step, the keyposes as
    7-d actions (a holding arm repeats its previous keypose), the motion mask, the executed TCP
-   trajectory (dense), per-substep success, and a short mp4 (1 frame per simulated second, 4x).
+   trajectory (dense), per-substep success, and a short mp4 (a frame every 2 simulated seconds,
+   played 4x).
+
+One offscreen GL context per process renders every rollout of that process (the stereo pair and
+the video frames, each model with its own MuJoCo render context): creating a context costs more
+than the frames of a rollout's video.
 
 Rotations are recorded in the keyposes' own jaw convention: the executor may turn a symmetric
 jaw half a turn about the approach axis (motion.executor.FLIP_Z); the recorded TCP rotations are
@@ -30,6 +35,8 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
+import threading
 import time
 import zipfile
 from dataclasses import dataclass
@@ -50,7 +57,7 @@ from ..perception.segmentation import GeometricSegmenter, StereoPair, object_tar
 from ..spec.loader import LoadedTask
 from ..spec.models import Pose2D, TaskSpec
 from ..world.camera import calibration
-from ..world.render import SceneRenderer
+from ..world.render import CAMERAS, RenderError, SceneRenderer
 from ..world.robot import ARMS
 from ..world.scene import build_scene
 from . import ProliferationError, read_report
@@ -61,8 +68,8 @@ RESULT_FILE = "rollout.json"
 ARRAYS_FILE = "rollout.npz"
 VIDEO_FILE = "rollout.mp4"
 DENSE_EVERY_S = 0.02      # executed-trajectory sampling
-VIDEO_EVERY_S = 1.0       # one frame per simulated second: each GL readback costs ~10-20 ms here
-VIDEO_FPS = 4.0           # played back 4x
+VIDEO_EVERY_S = 2.0       # one frame per 2 simulated seconds: a 320x240 frame costs ~13-25 ms (llvmpipe)
+VIDEO_FPS = 2.0           # played back 4x
 VIDEO_SIZE = (320, 240)
 SCENE_VOXEL_M = 0.005
 SCENE_LABEL_M = 0.008     # a scene point this close to an object's observed point belongs to it
@@ -271,6 +278,103 @@ def holding_actions(injected: InjectedMotion, poses: np.ndarray,
     return out, closed, anchor
 
 
+# --------------------------------------------------------------------------- rendering
+
+_GL: dict[tuple[int, int], object] = {}   # (process, thread) -> its offscreen GL context
+
+
+def _gl_context(width: int, height: int):
+    """The process's offscreen GL context (created on first use, kept for the process's life; a
+    forked child, or another thread, makes its own: a context is current in one thread only)."""
+    key = (os.getpid(), threading.get_ident())
+    ctx = _GL.get(key)
+    if ctx is None:
+        from mujoco import gl_context
+        if gl_context.GLContext is None:
+            raise RenderError(f"no offscreen GL backend (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}); set "
+                              f"MUJOCO_GL=egl before anything imports mujoco")
+        try:
+            ctx = gl_context.GLContext(width, height)
+        except Exception as exc:  # the message depends on the backend
+            raise RenderError(f"cannot create an offscreen GL context with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
+                              f"({exc}); install libegl1/libegl-mesa0 (scripts/install_system_deps.sh)") from exc
+        _GL[key] = ctx
+    ctx.make_current()
+    return ctx
+
+
+def warm_up_rendering(width: int = 640, height: int = 480) -> None:
+    """Create the process's GL context now (a worker pool's initializer: the first context and
+    shader compilation cost ~0.3 s)."""
+    _gl_context(width, height)
+
+
+class RolloutCamera:
+    """Renders one scene's cameras at any size up to the model's offscreen buffer, in the process's
+    shared GL context (what world.render.SceneRenderer does with one GL context per image size:
+    the same scene update, render and readback, so the same pixels). close() frees the model's
+    render context, not the GL context."""
+
+    def __init__(self, scene):
+        self.model = scene.model
+        cam = scene.task.workcell.camera
+        self.width, self.height = int(cam.width), int(cam.height)
+        self.gl = _gl_context(self.width, self.height)
+        self.ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self.ctx)
+        self.scene = mujoco.MjvScene(self.model, maxgeom=10000)
+        self.option = mujoco.MjvOption()
+        self.option.sitegroup[:] = 0      # geoms only, as a real camera sees (SceneRenderer's option)
+        self.cameras = {}
+        for name, mj_name in CAMERAS.items():
+            cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, mj_name)
+            if cid < 0:
+                raise RenderError(f"the model has no camera {mj_name!r}; build it with world.scene.build_scene")
+            c = mujoco.MjvCamera()
+            c.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            c.fixedcamid = cid
+            self.cameras[name] = self.cameras[mj_name] = c
+
+    def rgb(self, data: mujoco.MjData, camera: str = "left", width: int | None = None,
+            height: int | None = None) -> np.ndarray:
+        w, h = int(width or self.width), int(height or self.height)
+        if w > self.model.vis.global_.offwidth or h > self.model.vis.global_.offheight:
+            raise RenderError(f"image size {w}x{h} exceeds the model's offscreen buffer")
+        if self.ctx is None:
+            raise RenderError("render after close")
+        self.gl.make_current()
+        mujoco.mjv_updateScene(self.model, data, self.option, None, self.cameras[camera],
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self.scene)
+        rect = mujoco.MjrRect(0, 0, w, h)
+        mujoco.mjr_render(rect, self.scene, self.ctx)
+        out = np.empty((h, w, 3), np.uint8)
+        mujoco.mjr_readPixels(out, None, rect, self.ctx)
+        return np.flipud(out).copy()
+
+    def close(self) -> None:
+        if self.ctx is not None:
+            self.gl.make_current()
+            self.ctx.free()
+            self.ctx = None
+
+
+class _Video(VideoRecorder):
+    """inject.VideoRecorder's frames and mp4, rendered by a RolloutCamera."""
+
+    def __init__(self, camera: RolloutCamera, width: int, height: int):
+        self.camera, self.size = camera, (min(width, camera.width), min(height, camera.height))
+        self.renderer = _NoRenderer()
+        self.frames: list[np.ndarray] = []
+
+    def __call__(self, step: int, data: mujoco.MjData) -> None:
+        self.frames.append(self.camera.rgb(data, "left", *self.size))
+
+
+class _NoRenderer:
+    def close(self) -> None:
+        pass
+
+
 # --------------------------------------------------------------------------- observation
 
 def rollout_targets(task: LoadedTask, instances: dict[str, str], poses: dict[str, Pose2D]):
@@ -281,7 +385,7 @@ def rollout_targets(task: LoadedTask, instances: dict[str, str], poses: dict[str
 
 
 def observe_initial(task: LoadedTask, scene, data: mujoco.MjData, instances: dict[str, str],
-                    poses: dict[str, Pose2D], renderer: SceneRenderer | None = None):
+                    poses: dict[str, Pose2D], renderer: "SceneRenderer | RolloutCamera | None" = None):
     """(object points, object labels, scene points, scene labels, diagnostics) of the initial
     state as the binocular camera sees it."""
     from scipy.spatial import cKDTree
@@ -322,6 +426,8 @@ class _Recorder:
     def __init__(self, scene, video: VideoRecorder | None, video_every: int):
         m = scene.model
         self.tcp = {a: m.site(f"{a}/tcp").id for a in ARMS}
+        self._tcp_sites = [self.tcp[a] for a in ARMS]
+        self._eye2 = np.tile(np.eye(4), (2, 1, 1))
         self.fingers = {a: [m.jnt_qposadr[m.joint(f"{a}/finger_{s}").id] for s in ("left", "right")] for a in ARMS}
         self.grip_act = scene.gripper_actuator
         self.half_open = 0.5 * scene.task.workcell.robot.gripper.max_opening_m
@@ -335,10 +441,10 @@ class _Recorder:
         self.segment_end: dict[int, float] = {}
 
     def tcp_poses(self, d: mujoco.MjData) -> np.ndarray:
-        T = np.tile(np.eye(4), (2, 1, 1))
-        for i, a in enumerate(ARMS):
-            T[i, :3, :3] = d.site_xmat[self.tcp[a]].reshape(3, 3)
-            T[i, :3, 3] = d.site_xpos[self.tcp[a]]
+        T = self._eye2.copy()
+        for i, site in enumerate(self._tcp_sites):
+            T[i, :3, :3] = d.site_xmat[site].reshape(3, 3)
+            T[i, :3, 3] = d.site_xpos[site]
         return T
 
     def openings(self, d: mujoco.MjData) -> np.ndarray:
@@ -437,12 +543,24 @@ def execute_rollout(task: LoadedTask, injected: InjectedMotion, instances: dict[
     keyposes = edit_keyposes(injected, edits)
     timings["build_s"] = time.perf_counter() - t0
 
+    tc = time.perf_counter()
+    camera = RolloutCamera(scene)
+    timings["camera_s"] = time.perf_counter() - tc
+    try:
+        return _execute(task, injected, instances, poses, out_dir, partition_key, grid, video, spec, timings, t0,
+                        names, object_index, inst_index, scene, data, frames_new, keyposes, camera)
+    finally:
+        camera.close()
+
+
+def _execute(task, injected, instances, poses, out_dir, partition_key, grid, video, spec, timings, t0, names,
+             object_index, inst_index, scene, data, frames_new, keyposes, camera) -> RolloutResult:
     t1 = time.perf_counter()
     observation: dict = {}
     obs = None
     failure: RolloutFailure | None = None
     try:
-        obs = observe_initial(task, scene, data, instances, poses)
+        obs = observe_initial(task, scene, data, instances, poses, renderer=camera)
         observation = obs[4]
     except PerceptionError as exc:
         failure = RolloutFailure(substep=None, keyframe=None, arm=None, reason="observation", detail=str(exc))
@@ -452,7 +570,7 @@ def execute_rollout(task: LoadedTask, injected: InjectedMotion, instances: dict[
     dt = float(scene.model.opt.timestep)
     dense_every = max(1, int(round(DENSE_EVERY_S / dt)))
     video_every = max(dense_every, int(round(VIDEO_EVERY_S / dt / dense_every)) * dense_every)
-    recorder_video = VideoRecorder(scene, *VIDEO_SIZE) if video and out_dir is not None else None
+    recorder_video = _Video(camera, *VIDEO_SIZE) if video and out_dir is not None else None
     rec = _Recorder(scene, recorder_video, video_every)
     state0 = (rec.tcp_poses(data), rec.openings(data))
     executor = BimanualExecutor(scene)
@@ -523,8 +641,6 @@ def execute_rollout(task: LoadedTask, injected: InjectedMotion, instances: dict[
         if recorder_video is not None and recorder_video.write(out / VIDEO_FILE, VIDEO_FPS) is not None:
             video_name = VIDEO_FILE
         timings["write_s"] = time.perf_counter() - t3
-    elif recorder_video is not None:
-        recorder_video.renderer.close()
     timings["total_s"] = time.perf_counter() - t0
     res = RolloutResult(
         task=spec.name, partition=partition_key, instances=instances, instance_index=inst_index, grid=grid,
