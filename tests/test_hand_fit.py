@@ -114,3 +114,60 @@ def test_two_markers_and_a_ray_fix_the_roll():
     assert fit is not None
     assert np.degrees(Rotation.from_matrix(fit.rotation.T @ R2).magnitude()) < 2.0
     assert np.linalg.norm(fit.position - t2) < 0.003
+
+
+def test_one_marker_and_rays_of_two_cameras_fix_the_pose():
+    """A hand behind another from the left camera: its wrist lifted, two fingertips seen only by
+    the right camera (rays in the right camera's frame); with the previous fit as prior the pose
+    turned by a roll is recovered, while the wrist alone carries the prior (orientation held)."""
+    from yoto_pipeline.perception.hand_fit import Rays
+    R, t, shape = _pose(5)
+    t = np.array([0.05, -0.02, 0.6])
+    prior = fit_hand(glove.marker_layout(shape, "L") @ R.T + t, "L")
+    wrist, index, middle, ring = (glove.MARKERS.index(m) for m in ("wrist", "index_tip", "middle_tip", "ring_tip"))
+    line = prior.markers[index] - prior.markers[wrist]
+    R2, t2, pts = _turned(R, t, shape, "L", 10.0 * line / np.linalg.norm(line), (0.01, 0.0, 0.0))
+    one = np.full((6, 3), np.nan)
+    one[wrist] = pts[wrist]
+    assert fit_hand(one, "L", prior) is None                   # by default a fit rests on two lifted markers
+    cfg = HandFitConfig(min_lifted_with_rays=1)
+    carried = fit_hand(one, "L", prior, cfg)                   # one marker: the prior translated onto it
+    assert carried is not None
+    np.testing.assert_allclose(carried.rotation, prior.rotation, atol=1e-12)
+    np.testing.assert_allclose(carried.markers[wrist], pts[wrist], atol=1e-12)
+    R_rc = Rotation.from_rotvec([0.0, 0.1, 0.0]).as_matrix()   # a right camera 6 cm to the right
+    t_rc = np.array([-0.06, 0.0, 0.0])
+    cam = pts @ R_rc.T + t_rc
+    uv = np.full((6, 2), np.nan)
+    uv[[middle, ring]] = cam[[middle, ring], :2] / cam[[middle, ring], 2:]
+    fit = fit_hand(one, "L", prior, cfg, rays=[Rays(np.full((6, 2), np.nan), np.eye(3), np.zeros(3)),
+                                               Rays(uv, R_rc, t_rc)])
+    assert fit is not None
+    assert np.degrees(Rotation.from_matrix(fit.rotation.T @ R2).magnitude()) < 3.0
+    assert np.linalg.norm(fit.position - t2) < 0.005
+
+
+def test_depth_weighting_keeps_a_marker_biased_along_its_ray_from_turning_the_hand():
+    """Stereo places a partly hidden marker centimetres off along its viewing ray: with the camera
+    centre given, the fit leans on the other markers and its lateral position instead of rolling the
+    hand to explain it."""
+    rng = np.random.default_rng(3)
+    worse, angles = 0, []
+    for seed in range(8):
+        R, t, shape = _pose(seed)
+        t = np.array([0.0, 0.0, 0.8]) + rng.uniform(-0.1, 0.1, 3)
+        true = glove.marker_layout(shape, "R") @ R.T + t
+        prior = fit_hand(true + rng.normal(0, 0.001, (6, 3)), "R")
+        pts = np.full((6, 3), np.nan)
+        keep = [0, 3, 4]                                           # wrist, middle, ring tip
+        pts[keep] = true[keep]
+        m = 3
+        pts[m] = true[m] * (1 + 0.016 / np.linalg.norm(true[m]))  # 16 mm farther along its ray
+        plain = fit_hand(pts, "R", prior, HandFitConfig(depth_weight=1.0), camera_centre=np.zeros(3))
+        weighted = fit_hand(pts, "R", prior, HandFitConfig(depth_weight=0.25), camera_centre=np.zeros(3))
+        ang = [np.degrees(Rotation.from_matrix(f.rotation.T @ R).magnitude()) if f is not None else 0.0
+               for f in (plain, weighted)]
+        worse += ang[1] > ang[0] + 0.5
+        angles.append(ang)
+    plain_deg, weighted_deg = np.array(angles).sum(axis=0)
+    assert worse == 0 and weighted_deg < 0.75 * plain_deg, angles

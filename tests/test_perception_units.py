@@ -434,3 +434,21 @@ def test_glove_palette_checks():
     from yoto_pipeline.perception.glove_backend import GloveConfig
     with pytest.raises(PerceptionError, match="too wide for the palette's least hue gap"):
         GloveBackend(GloveConfig(hue_tol=8.0))
+
+
+def test_swapped_calibration_exchanges_the_views():
+    """The rig with the cameras' roles exchanged (tracks.swapped_calibration, used to match a
+    right-view marker back into the left image): its left view is the right one and vice versa,
+    and triangulating on it gives the same world point."""
+    from yoto_pipeline.perception.tracks import swapped_calibration
+    rig = StereoRig(_general_calib())
+    sw = StereoRig(swapped_calibration(rig.calib), rectify=False)
+    rng = np.random.default_rng(0)
+    X = rig.camera_to_world(np.column_stack([rng.uniform(-0.2, 0.2, (8, 2)), rng.uniform(0.6, 1.4, 8)]))
+    np.testing.assert_allclose(sw.project(X, "left"), rig.project(X, "right"), atol=1e-6)
+    np.testing.assert_allclose(sw.project(X, "right"), rig.project(X, "left"), atol=1e-6)
+    p, err = sw.triangulate(rig.project(X, "right"), rig.project(X, "left"))
+    np.testing.assert_allclose(p, X, atol=1e-5)
+    assert np.nanmax(err) < 1e-3
+    # the epipolar band of a right-view pixel in the left image holds its left match
+    assert np.nanmax(sw.epipolar_distance(rig.project(X, "right"), rig.project(X, "left"))) < 1e-3

@@ -8,11 +8,14 @@ least-squares fit over the 9 parameters recovers the hidden markers, the centre 
 origin is the mean of the fingertips) and the orientation, the way a mocap system fits its marker
 model. The articulation is bounded to what a hand can do and pulled weakly toward the previous
 frame's, which keeps a three-marker fit well posed. With the previous frame's fit as a prior, fewer
-suffice: two lifted markers and the left-view ray of a third, or two alone, the prior carried onto
-them (carry_fit: the roll about the line through them, which they cannot show, held).
+suffice: lifted markers and rays of markers one view shows alone (the left view's, or the right
+view's where the left one is blocked), three equations per lifted marker and two per ray making
+min_equations; or two lifted markers alone, the prior carried onto them (carry_fit: the roll about
+the line through them, which they cannot show, held), or one, the prior translated onto it.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +33,8 @@ SHAPE_SCALE = np.array([0.01, 0.01, np.radians(8.0)])   # prior stiffness: one u
 @dataclass(frozen=True)
 class HandFitConfig:
     min_markers: int = 3
+    min_equations: int = 7           # ... with 3 equations per lifted marker and 2 per ray, at least this many
+                                     # (6 for the pose, one to spare: the articulation rests on the prior)
     min_lifted_with_rays: int = 2    # with the previous frame's fit as prior, this many lifted markers and
                                      # rays of left-view-only markers making min_markers in all suffice
     loss_scale_m: float = 0.003      # soft-L1 knee: residuals beyond it count linearly
@@ -37,6 +42,8 @@ class HandFitConfig:
     max_rms_m: float = 0.006         # a fit whose inlier residual is worse is rejected
     outlier_m: float = 0.012         # a marker this far from the fitted model is dropped and the fit redone
     max_iterations: int = 25
+    depth_weight: float = 1.0        # a lifted marker's error along its viewing ray counts this much (with
+                                     # the camera centre given): stereo depth is the least precise axis
     max_outliers: int = 2            # wrong stereo matches dropped at most, keeping >= min_markers
 
 
@@ -130,32 +137,67 @@ def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.
 
 @dataclass(frozen=True)
 class Rays:
-    """Markers seen in the left image but not lifted: their normalized, undistorted left-camera
-    coordinates (u, v) = (x/z, y/z), (6, 2) NaN where not seen, and the world -> left-camera
-    transform. Each adds two equations (x - u z, y - v z: lateral metres at the marker's depth)."""
+    """Markers seen in one camera's image but not lifted: their normalized, undistorted camera
+    coordinates (u, v) = (x/z, y/z), (6, 2) NaN where not seen, and the world -> camera transform
+    of that camera (the left one, or the right one for markers only the right view shows). Each
+    adds two equations (x - u z, y - v z: lateral metres at the marker's depth)."""
     uv: np.ndarray
     R_cam_world: np.ndarray
     t_cam_world: np.ndarray
 
 
-def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: Rays | None, ray_used: np.ndarray) -> np.ndarray:
-    """(n, k) residuals of n model marker sets (n, 6, 3): 3D differences of the lifted markers, then
-    the ray equations of the seen-only ones."""
-    r = (M[:, used] - pts[used]).reshape(len(M), -1)
+@dataclass(frozen=True)
+class _RayTable:
+    """Every ray of one or more Rays, flattened: marker index, (u, v) and its camera."""
+    marker: np.ndarray       # (k,)
+    uv: np.ndarray           # (k, 2)
+    R: np.ndarray            # (k, 3, 3)
+    t: np.ndarray            # (k, 3)
+
+    @classmethod
+    def of(cls, rays: "Rays | Sequence[Rays] | None") -> "_RayTable":
+        items = [] if rays is None else ([rays] if isinstance(rays, Rays) else list(rays))
+        m, uv, R, t = [], [], [], []
+        for r in items:
+            ok = np.flatnonzero(np.isfinite(np.asarray(r.uv, float)).all(axis=1))
+            m.append(ok)
+            uv.append(np.asarray(r.uv, float)[ok])
+            R.append(np.broadcast_to(np.asarray(r.R_cam_world, float), (len(ok), 3, 3)))
+            t.append(np.broadcast_to(np.asarray(r.t_cam_world, float), (len(ok), 3)))
+        if not m:
+            return cls(np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, 3, 3)), np.zeros((0, 3)))
+        return cls(np.concatenate(m).astype(int), np.concatenate(uv), np.concatenate(R), np.concatenate(t))
+
+    def __len__(self) -> int:
+        return len(self.marker)
+
+
+def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: _RayTable | None,
+               ray_used: np.ndarray, depth: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+    """(n, k) residuals of n model marker sets (n, 6, 3): 3D differences of the lifted markers (their
+    component along the viewing ray scaled by the depth weight, where depth = ((6, 3) unit viewing
+    directions, weight) is given), then the ray equations of the seen-only ones."""
+    d = M[:, used] - pts[used]
+    if depth is not None:
+        u = depth[0][used]
+        d = d - (1.0 - depth[1]) * np.einsum("nkj,kj->nk", d, u)[..., None] * u
+    r = d.reshape(len(M), -1)
     if rays is None or not ray_used.any():
         return r
-    Xc = M[:, ray_used] @ rays.R_cam_world.T + rays.t_cam_world
+    X = M[:, rays.marker[ray_used]]                                       # (n, k, 3)
+    Xc = np.einsum("kij,nkj->nki", rays.R[ray_used], X) + rays.t[ray_used]
     uv = rays.uv[ray_used]
     ray_r = Xc[..., :2] - uv * Xc[..., 2:3]
     return np.concatenate([r, ray_r.reshape(len(M), -1)], axis=1)
 
 
 def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_shape: np.ndarray,
-           cfg: HandFitConfig, rays: Rays | None = None, ray_used: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+           cfg: HandFitConfig, rays: _RayTable | None = None, ray_used: np.ndarray | None = None,
+           depth: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with Huber weights (IRLS) and the articulation projected into its bounds;
     returns (parameters, robust cost). A few dozen 9x9 solves: far cheaper than a generic solver."""
     x = x0.copy()
-    ray_used = np.zeros(len(pts), bool) if ray_used is None else ray_used
+    ray_used = np.zeros(0 if rays is None else len(rays), bool) if ray_used is None else ray_used
     n_3d = int(used.sum())
     groups = np.concatenate([np.repeat(np.arange(n_3d), 3),
                              n_3d + np.repeat(np.arange(int(ray_used.sum())), 2)])
@@ -167,7 +209,7 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
         return np.sqrt(np.bincount(groups, weights=r ** 2, minlength=n_groups))
 
     def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
-        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used)[0]
+        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used, depth)[0]
         g = per_group(r)
         k = cfg.loss_scale_m
         huber = np.where(g <= k, 0.5 * g ** 2, k * (g - 0.5 * k))
@@ -177,7 +219,7 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
     cost, r = cost_of(x)
     for _ in range(cfg.max_iterations):
         step = _STEP * np.maximum(1.0, np.abs(x))
-        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used)
+        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used, depth)
         J = ((R[1:] - R[0]) / step[:, None]).T                                   # (k, 9)
         w = np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_group(r), 1e-12))[groups]
         H = J.T @ (w[:, None] * J)
@@ -201,14 +243,21 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
 
 def carry_fit(prior: HandFit | None, points: np.ndarray, used: np.ndarray, hand: str,
               config: HandFitConfig) -> HandFit | None:
-    """The previous frame's fit carried onto exactly two lifted markers: its articulation kept, its
+    """The previous frame's fit carried onto one or two lifted markers (one only where
+    min_lifted_with_rays allows it). One: translated onto it, its orientation and articulation held. Two: its articulation kept, its
     rotation turned by the smallest rotation that takes the line between the two markers in the prior
     onto the measured one (the roll about that line, which two markers cannot show, is the prior's),
     placed on the two markers. None without a prior, for another number of markers, or when the
     measured distance between the two differs from the prior's by more than outlier_m (one of them
     is a wrong match, or the hand is another shape now)."""
-    if prior is None or int(used.sum()) != 2:
+    if prior is None or int(used.sum()) not in (1, 2) or int(used.sum()) < config.min_lifted_with_rays:
         return None
+    if int(used.sum()) == 1:
+        # one marker: the prior's pose translated onto it (its orientation held, the marker the anchor)
+        i = int(np.flatnonzero(used)[0])
+        local = layout(prior.shape, hand)
+        t = points[i] - local[i] @ prior.rotation.T
+        return HandFit(prior.rotation.copy(), t, prior.shape.copy(), local @ prior.rotation.T + t, used.copy(), 0.0)
     i, j = np.flatnonzero(used)
     v0 = prior.markers[j] - prior.markers[i]
     v1 = points[j] - points[i]
@@ -235,35 +284,47 @@ def _perpendicular(v: np.ndarray) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
-def _ray_errors(model: np.ndarray, rays: Rays | None, ray_used: np.ndarray) -> np.ndarray:
-    out = np.zeros(len(model))
-    if rays is not None and ray_used.any():
-        Xc = model[ray_used] @ rays.R_cam_world.T + rays.t_cam_world
+def _ray_errors(model: np.ndarray, rays: _RayTable, ray_used: np.ndarray) -> np.ndarray:
+    """(k,) lateral error (m) of every ray of the table (0 for the rays not used)."""
+    out = np.zeros(len(rays))
+    if ray_used.any():
+        Xc = np.einsum("kij,kj->ki", rays.R[ray_used], model[rays.marker[ray_used]]) + rays.t[ray_used]
         out[ray_used] = np.linalg.norm(Xc[:, :2] - rays.uv[ray_used] * Xc[:, 2:3], axis=1)
     return out
 
 
 def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
-             config: HandFitConfig | None = None, rays: Rays | None = None) -> HandFit | None:
+             config: HandFitConfig | None = None, rays: Rays | Sequence[Rays] | None = None,
+             camera_centre: np.ndarray | None = None) -> HandFit | None:
     """Fit the glove model to (6, 3) world markers (NaN where not lifted) and, optionally, the rays
-    of markers seen in the left image only; None when fewer than min_markers are lifted or no fit
-    explains them. With a prior (the previous frame's fit) the fit starts there and only falls
-    back to generic starts when that fit is poor; with a prior, two lifted markers and no ray, the
-    prior is carried onto them (carry_fit)."""
+    of markers seen in one view only (the left view's, the right view's: one Rays per camera);
+    None when fewer than min_markers are lifted or no fit explains them. With a prior (the previous
+    frame's fit) the fit starts there and only falls back to generic starts when that fit is poor;
+    it may then rest on min_lifted_with_rays lifted markers and the rays of others (min_markers in
+    all); with a prior, one or two lifted markers and no ray, the prior is carried onto them
+    (carry_fit). camera_centre: the (left) camera's centre in the world, for the depth weighting of
+    the lifted markers (depth_weight)."""
     cfg = config or HandFitConfig()
     pts = np.asarray(points, float)
     used = np.isfinite(pts).all(axis=1)
-    ray_used = (np.zeros(len(pts), bool) if rays is None
-                else np.isfinite(rays.uv).all(axis=1) & ~used)
+    table = _RayTable.of(rays)
+    ray_used = ~used[table.marker] if len(table) else np.zeros(0, bool)
     prior_params = prior.params if prior is not None else None
+    depth = None
+    if camera_centre is not None and cfg.depth_weight != 1.0:
+        # stereo places a marker far less precisely along its viewing ray than across it (a partly
+        # hidden marker's centroid shifted by a few tenths of a pixel moves it centimetres in depth)
+        u = np.where(used[:, None], pts, 0.0) - np.asarray(camera_centre, float)
+        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
+        depth = (u, float(cfg.depth_weight))
 
     def enough() -> bool:
         if used.sum() >= cfg.min_markers:
             return True
-        # two lifted markers leave the roll about the line through them free: a ray of a third marker
-        # fixes it, the previous fit's articulation the fingers (no prior: no such fit)
+        # fewer lifted markers leave the hand free to turn about them: rays of other markers fix it,
+        # the previous fit's articulation the fingers (no prior: no such fit)
         return (prior is not None and used.sum() >= cfg.min_lifted_with_rays
-                and used.sum() + ray_used.sum() >= cfg.min_markers)
+                and 3 * int(used.sum()) + 2 * int(ray_used.sum()) >= cfg.min_equations)
 
     drops = 0
     while True:   # further passes without the marker the last one calls an outlier
@@ -274,7 +335,7 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
             x0 = x0.copy()
             x0[6:9] = np.clip(x0[6:9], SHAPE_LO, SHAPE_HI)
             ref_shape = prior.shape if prior is not None else x0[6:9]
-            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg, rays, ray_used)
+            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg, table, ray_used, depth)
             if best is None or cost < best[1]:
                 best = (x, cost)
             err = np.linalg.norm(_model(best[0], hand) - np.where(used[:, None], pts, 0.0), axis=1)
@@ -282,7 +343,7 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
                 break   # the previous frame's fit was a good start: no need for the generic ones
         model = _model(best[0], hand)
         err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
-        ray_err = _ray_errors(model, rays, ray_used)
+        ray_err = _ray_errors(model, table, ray_used)
         if drops < cfg.max_outliers and (ray_used & (ray_err > cfg.outlier_m)).any():
             ray_used = ray_used & ~(ray_err == ray_err[ray_used].max())
             drops += 1
@@ -298,7 +359,7 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
             continue
         break
     rms = float(np.sqrt(np.mean(err[used] ** 2)))
-    if rms > cfg.max_rms_m:
+    if rms > cfg.max_rms_m or (ray_used & (ray_err > cfg.outlier_m)).any():
         return None
     x = best[0]
     return HandFit(_rodrigues(x[:3]), x[3:6].copy(), x[6:9].copy(), model, used.copy(), rms)

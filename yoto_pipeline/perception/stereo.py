@@ -64,7 +64,9 @@ class DepthWindow:
 class StereoRig:
     """Geometry of one calibrated binocular camera, precomputed once per video."""
 
-    def __init__(self, calib: StereoCalibration):
+    def __init__(self, calib: StereoCalibration, rectify: bool = True):
+        """rectify=False: matching, projection and triangulation only (no dense-stereo rectification;
+        for a rig whose second camera is not to the right of the first, such as the swapped rig)."""
         self.calib = calib
         self.width, self.height = int(calib.width), int(calib.height)
         self.K_left = np.asarray(calib.K_left, float).reshape(3, 3)
@@ -96,8 +98,11 @@ class StereoRig:
             self.c_rect = (float(self.K_left[0, 2]), float(self.K_left[1, 2]))
             self.b_rect = self.baseline_m
             self._maps = None
-        else:
+        elif rectify:
             self._init_rectification()
+        else:
+            self.R_rect = None
+            self._maps = None
 
     # ----------------------------------------------------------------------- frames
     def camera_to_world(self, p_cam: np.ndarray) -> np.ndarray:

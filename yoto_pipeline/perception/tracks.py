@@ -6,12 +6,19 @@ track_hands(raw, backend, objects) runs one pass over the video:
 - the right image is used only in small windows: the backend's own right-view match (the glove:
   the same colours on the epipolar band) triangulated with cv2.triangulatePoints, or local
   StereoSGBM at the keypoints for a backend that cannot match;
+- where the left view lifts too few of a hand's markers to fit it (the hand is behind the other hand
+  or an object from the left camera), the right image is searched for that hand too (a second
+  detector), its markers matched back into the left image (the matcher on the rig with the cameras'
+  roles exchanged) and lifted, and the ones still not lifted kept as right-view rays for the fit:
+  the right view "only when needed", as the paper uses it;
 - lifted markers are checked: reprojection error, and for markers of known size the apparent radius
   against the depth (a blob far larger than a marker at that depth is not one, a much smaller one
   is cut by an occluder and lifts badly);
 - markers not lifted in a frame are filled from the nearest frames where they were, carried by the
   rigid motion (Kabsch) of the markers seen in both; the centre is the mean of the five fingertips,
   the orientation Alg. 1 on wrist, index and ring tip, then glove.HAND_TO_TCP;
+- a stretch between two full views of a hand whose fingers were hidden, seen more closed after it
+  than before, is refitted backward from the later view (_refit_hidden: fingers close unseen);
 - contact (contact.py) decides open/closed where needed;
 - short gaps are interpolated (linear, rotations along the geodesic) and marked; longer ones stay
   NaN and are reported as dropouts with their frame range.
@@ -63,6 +70,13 @@ class TrackingConfig:
     fit_memory_s: float = 0.5                         # a hand fit older than this is no prior for the next
     closed_reach_m: float = 0.079                     # fitted reach at most this: fingers drawn in (a grasp
                                                       # reaches <= 0.075), not spread open (0.085)
+    right_view: bool = False                           # where the left view lifts too few of a hand's markers
+                                                      # to fit it, the right image is searched too (below)
+    full_view_markers: int = 4                        # a fit on this many lifted markers shows the articulation
+                                                      # (on min_markers, 9 parameters rest on 9 coordinates)
+    refit_hidden: bool = False                        # (opt-in with right_view; see BENCHMARKS.md Perception)
+    refit_reach_m: float = 0.02                       # hidden stretches are refitted backward where the hand
+                                                      # is seen this much more closed after them (_refit_hidden)
     clenched_reach_m: float = 0.04                    # ... at most this: an empty fist (nothing between the
                                                       # fingers), a closed gripper touching nothing
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
@@ -363,6 +377,17 @@ def _lift(rig: StereoRig, backend: HandBackend, det: HandDetection, left: np.nda
             p[good] = rig.keypoint_points(left, right, kp[good], cfg.z_range_m[0], cfg.z_range_m[1],
                                           cfg.sgbm_radius_px)
         ok = good.copy()
+    ok, not_marker = _lift_checks(rig, backend, det, match, p, ok, cfg)
+    pts[ok] = p[ok]
+    return pts, not_marker
+
+
+def _lift_checks(rig: StereoRig, backend: HandBackend, det: HandDetection, match: HandDetection | None,
+                 p: np.ndarray, ok: np.ndarray, cfg: TrackingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(ok, not_marker): triangulated markers p (left detection det, right match) kept where their
+    depth is plausible and both views show a marker of the size that depth gives."""
+    ok = ok.copy()
+    not_marker = np.zeros(N_KEYPOINTS, bool)
     z = rig.world_to_camera(p)[:, 2]
     ok &= np.isfinite(z) & (z >= cfg.z_range_m[0]) & (z <= cfg.z_range_m[1])
     radius_m = getattr(backend, "marker_radius_m", None)
@@ -383,8 +408,76 @@ def _lift(rig: StereoRig, backend: HandBackend, det: HandDetection, left: np.nda
                 ok &= np.abs(np.log(np.asarray(match.radius_px, float) / det.radius_px)) <= tol
                 if det.area_px is not None and match.area_px is not None:
                     ok &= np.abs(0.5 * np.log(np.asarray(match.area_px, float) / det.area_px)) <= tol
-    pts[ok] = p[ok]
-    return pts, not_marker
+    return ok, not_marker
+
+
+def swapped_calibration(calib: StereoCalibration) -> StereoCalibration:
+    """The same rig with the roles of the cameras exchanged (the right camera as the reference):
+    a backend's left-to-right matcher run on it finds a right-view marker in the left image."""
+    R = np.asarray(calib.R_right_left, float).reshape(3, 3)
+    t = np.asarray(calib.t_right_left, float).ravel()
+    T_left_right = np.eye(4)
+    T_left_right[:3, :3], T_left_right[:3, 3] = R.T, -R.T @ t
+    return StereoCalibration(calib.width, calib.height, np.asarray(calib.K_right, float),
+                             np.asarray(calib.K_left, float), np.asarray(calib.dist_right, float),
+                             np.asarray(calib.dist_left, float), R.T, -R.T @ t,
+                             np.asarray(calib.T_world_camera, float) @ T_left_right)
+
+
+def _assist_from_right(rig: StereoRig, swapped: StereoRig, backend: HandBackend, left_det: HandDetection | None,
+                       right_det: HandDetection, left: np.ndarray, frame: int, cfg: TrackingConfig,
+                       lifted_before: np.ndarray | None = None) -> tuple[HandDetection, np.ndarray, np.ndarray]:
+    """The right view where the left one shows too little of a hand: markers the right image shows
+    and the left detection lacks are matched back into the left image (the backend's matcher on the
+    swapped rig) and lifted with the usual checks; the ones still not lifted are returned as
+    right-view pixels, for the fit's right-view rays. Returns (the left
+    detection completed with the lifted markers' left pixels, their (6, 3) world points (NaN
+    elsewhere), (6, 2) right pixels of the right-only markers (NaN elsewhere))."""
+    seen_l = left_det.seen if left_det is not None else np.zeros(N_KEYPOINTS, bool)
+    want = right_det.seen & ~seen_l
+    pts = np.full((N_KEYPOINTS, 3), np.nan)
+    right_only = np.full((N_KEYPOINTS, 2), np.nan)
+    if left_det is None:
+        nan = np.full(N_KEYPOINTS, np.nan)
+        left_det = HandDetection(right_det.hand, np.full((N_KEYPOINTS, 2), np.nan), np.zeros(N_KEYPOINTS),
+                                 right_det.chirality_score,
+                                 nan.copy() if right_det.radius_px is not None else None,
+                                 nan.copy() if right_det.area_px is not None else None)
+    if not want.any():
+        lifted_l = lifted_before if lifted_before is not None else np.zeros(N_KEYPOINTS, bool)
+        rest = right_det.seen & ~lifted_l
+        right_only[rest] = right_det.keypoints[rest]
+        return left_det, pts, right_only
+    query = HandDetection(right_det.hand, np.where(want[:, None], right_det.keypoints, np.nan),
+                          np.where(want, right_det.confidence, 0.0), right_det.chirality_score,
+                          right_det.radius_px, right_det.area_px)
+    back = backend.match_right(left, query, swapped, frame)
+    ok = np.zeros(N_KEYPOINTS, bool)
+    if back is not None:
+        back = check_detection(back, frame, rig.width, rig.height)
+        p, err = rig.triangulate(back.keypoints, right_det.keypoints)
+        ok = (want & back.seen & (back.confidence >= cfg.min_conf_3d) & (right_det.confidence >= cfg.min_conf_3d)
+              & (err <= cfg.max_reproj_px))
+        ok, _ = _lift_checks(rig, backend, back, right_det, p, ok, cfg)
+        if ok.any():
+            kp, conf = left_det.keypoints.copy(), left_det.confidence.copy()
+            kp[ok], conf[ok] = back.keypoints[ok], back.confidence[ok]
+            radius = area = None
+            if left_det.radius_px is not None and back.radius_px is not None:
+                radius = np.asarray(left_det.radius_px, float).copy()
+                radius[ok] = np.asarray(back.radius_px, float)[ok]
+            if left_det.area_px is not None and back.area_px is not None:
+                area = np.asarray(left_det.area_px, float).copy()
+                area[ok] = np.asarray(back.area_px, float)[ok]
+            left_det = HandDetection(left_det.hand, kp, conf, left_det.chirality_score, radius, area)
+            pts[ok] = p[ok]
+    # every marker the right view shows and stereo did not lift constrains the fit as a right-view ray
+    # (one the left view shows too then has a ray in each view: a depth the fit weighs as loosely as
+    # the two rays' convergence allows)
+    lifted_l = lifted_before if lifted_before is not None else np.zeros(N_KEYPOINTS, bool)
+    rest = right_det.seen & ~ok & ~lifted_l
+    right_only[rest] = right_det.keypoints[rest]
+    return left_det, pts, right_only
 
 
 def _mono_points(rig: StereoRig, backend: HandBackend, det: HandDetection, cfg: TrackingConfig) -> np.ndarray:
@@ -443,6 +536,47 @@ def _complete_with_model(measured: np.ndarray, filled: np.ndarray, fits: dict[in
     return out
 
 
+def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], hand: str, cfg: TrackingConfig,
+                  memory: int, centre: np.ndarray | None = None) -> dict[int, np.ndarray]:
+    """Refit the stretches between two full views of a hand (fits on at least full_view_markers
+    lifted markers) where the fingers were hidden, backward from the later view.
+
+    In such a stretch the pass's fits rest on a few lifted markers and rays, and the
+    articulation is the earlier view's, held by the prior: a marker set that sparse fits an open hand
+    and a closed one about equally well (the fingertips' distance from the wrist is what tells them
+    apart, and it is what is hidden). Fingers do not open unseen (the grip rule), but they do close
+    unseen, the moment a hand reaching in to grasp goes behind something: where the later view shows
+    the hand more closed than the earlier one (reach smaller by refit_reach_m), the stretch is
+    refitted from the later view backward, each frame's fit the prior of the one before it. Fits are
+    replaced in place (a frame whose backward fit fails loses its forward one, which rests on the
+    wrong articulation). Returns, per frame of a refitted stretch, the articulation its grip follows."""
+    hf = cfg.hand_fit
+    strong = sorted(t for t, fit in fits.items() if fit is not None and int(fit.used.sum()) >= cfg.full_view_markers)
+    changed: dict[int, np.ndarray] = {}
+    for b, a in zip([None] + strong, strong):
+        lo = -1 if b is None else b
+        if a - lo <= 1:
+            continue
+        after = fits[a]
+        before = fits[b] if b is not None else None
+        if before is not None and after.shape[0] >= before.shape[0] - cfg.refit_reach_m:
+            continue
+        prior, prior_t = after, a
+        for t in range(a - 1, lo, -1):
+            if prior is not None and prior_t - t > memory:
+                prior = None
+            fit = None
+            if t in inputs and prior is not None:
+                pts, rays = inputs[t]
+                fit = fit_hand(pts, hand, prior, hf, rays, centre)
+            if t in fits:
+                fits[t] = fit
+            if fit is not None:
+                prior, prior_t = fit, t
+            changed[t] = fit.shape if fit is not None else (prior.shape if prior is not None else after.shape)
+    return changed
+
+
 # --------------------------------------------------------------------------- the stage
 
 def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
@@ -468,11 +602,26 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
     fits_wanted = getattr(det_backend, "marker_model", None) == "glove"  # its keypoints follow glove.marker_layout
     fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
+    fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays)
     last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
     last_fit_frame = {h: -10 ** 9 for h in HANDS}
     fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
     cam_R = rig.R_world_cam.T                          # world -> left camera, for the fit's rays
     cam_t = -rig.R_world_cam.T @ rig.t_world_cam
+    # the right view where the left one shows too little: a second detector (its own tracking state)
+    # on the right image, and the rig with the cameras' roles exchanged to match its finds back
+    right_backend = swapped = None
+    if fits_wanted and cfg.right_view:
+        if isinstance(backend, str):
+            right_backend = make_backend(backend, **(backend_options or {}))
+        else:
+            import copy
+            right_backend = copy.deepcopy(det_backend)
+        right_backend.reset()
+        swapped = StereoRig(swapped_calibration(calibration), rectify=False)
+    cam_R_right = rig.R @ cam_R                         # world -> right camera
+    cam_t_right = rig.R @ cam_t + rig.t
+    K_right_inv = np.linalg.inv(rig.K_right)
     it: Iterator = iter(frames)
     if progress is True:
         from tqdm import tqdm
@@ -498,6 +647,8 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 raise PerceptionError(f"backend filed a detection of hand {d.hand} under {key!r}", frame=f, hand=d.hand)
             dets[key] = d
         lifted: dict[str, np.ndarray] = {}
+        right_only: dict[str, np.ndarray] = {}
+        weak: dict[str, HandDetection] = {}
         for hand, d in list(dets.items()):
             pts, not_marker = _lift(rig, det_backend, d, left, right, f, cfg)
             if not_marker.any():
@@ -506,8 +657,32 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 pts[not_marker] = np.nan
             if d.seen.sum() < cfg.min_keypoints:
                 del dets[hand]
+                weak[hand] = d
                 continue
             lifted[hand] = pts
+        # too few markers lifted from the left view to fit a hand (it is behind the other hand or an
+        # object from the left camera): the right image is searched for it too, its finds matched
+        # back into the left image and lifted, the rest kept as right-view rays for the fit
+        short = [h for h in HANDS if right_backend is not None
+                 and (h not in lifted or np.isfinite(lifted[h]).all(axis=1).sum() < cfg.hand_fit.min_markers)]
+        if short:
+            r_raw = right_backend.detect(right, f, f / fps)
+            for hand in short:
+                rd = r_raw.get(hand) if isinstance(r_raw, dict) else None
+                if rd is None:
+                    continue
+                rd = check_detection(rd, f, W, H)
+                base = dets.get(hand, weak.get(hand))
+                pts = lifted.get(hand, np.full((N_KEYPOINTS, 3), np.nan)).copy()
+                d2, p2, r_uv = _assist_from_right(rig, swapped, det_backend, base, rd, left, f, cfg,
+                                                  np.isfinite(pts).all(axis=1))
+                add = np.isfinite(p2).all(axis=1)
+                pts[add] = p2[add]
+                if (d2.seen | np.isfinite(r_uv).all(axis=1)).sum() < cfg.min_keypoints or not d2.seen.any():
+                    continue
+                dets[hand], lifted[hand] = d2, pts
+                if np.isfinite(r_uv).any():
+                    right_only[hand] = r_uv
         all_uv = np.concatenate([d.keypoints for d in dets.values()]) if dets else np.zeros((0, 2))
         all_r = (np.concatenate([d.radius_px if d.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
                                  for d in dets.values()]) if dets else np.zeros(0))
@@ -545,9 +720,18 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 if seen_only.any():
                     uv = np.full((N_KEYPOINTS, 2), np.nan)
                     uv[seen_only] = rig.world_to_camera(rig.backproject_left(d.keypoints[seen_only], 1.0))[:, :2]
-                    rays = Rays(uv, cam_R, cam_t)
-                fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit, rays)
+                    rays = [Rays(uv, cam_R, cam_t)]
+                if hand in right_only:
+                    r_uv = right_only[hand]
+                    ok_r = np.isfinite(r_uv).all(axis=1)
+                    uv_r = np.full((N_KEYPOINTS, 2), np.nan)
+                    ideal = rig.undistort(r_uv[ok_r], "right")
+                    uv_r[ok_r] = (np.column_stack([ideal, np.ones(len(ideal))]) @ K_right_inv.T)[:, :2]
+                    rays = (rays or []) + [Rays(uv_r, cam_R_right, cam_t_right)]
+                fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit, rays, rig.t_world_cam)
             fits[hand][f] = fit
+            if fits_wanted:
+                fit_inputs[hand][f] = (lifted[hand], rays)
             if fit is not None:
                 last_fit[hand], last_fit_frame[hand] = fit, f
                 now = np.where((seen3 & fit.used)[:, None], lifted[hand], fit.markers)
@@ -593,6 +777,14 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     if T == 0:
         raise PerceptionError("the video has no frames", source=source or None)
 
+    if fits_wanted and cfg.refit_hidden:
+        # stretches where the fingers were hidden: refitted backward from the next full view where
+        # the hand is seen more closed after them than before (_refit_hidden); their grip follows
+        for hand in HANDS:
+            for t, shape in _refit_hidden(fits[hand], fit_inputs[hand], hand, cfg, fit_memory,
+                                          rig.t_world_cam).items():
+                grips[hand][t] = bool((touches[hand][t] and shape[0] <= cfg.closed_reach_m)
+                                      or shape[0] <= cfg.clenched_reach_m)
     max_gap = max(0, int(round(cfg.max_gap_s * fps)))
     hands: dict[str, HandTrack] = {}
     all_drop: list[tuple[str, int, int]] = []
