@@ -187,6 +187,19 @@ def read_json(path: str | os.PathLike) -> Any:
         raise ArtifactError(f"{file}: cannot be read as JSON: {exc}") from exc
 
 
+def read_stage_json(path: str | os.PathLike, default_name: str, schema: str, what: str) -> dict:
+    """The JSON of one stage result (a file, or a folder holding default_name), checked to be of schema."""
+    p = Path(path)
+    file = p / default_name if p.is_dir() else p
+    try:
+        data = json.loads(file.read_text())
+    except (OSError, ValueError) as exc:
+        raise ArtifactError(f"{file}: cannot read the {what} ({exc})") from exc
+    if not isinstance(data, dict) or data.get("schema") != schema:
+        raise ArtifactError(f"{file}: not a {schema} file")
+    return data
+
+
 # --------------------------------------------------------------------------- code versions
 
 def stage_code_version(task: LoadedTask, stage: str) -> str:

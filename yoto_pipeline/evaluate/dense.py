@@ -22,32 +22,17 @@ import mujoco
 import numpy as np
 
 from ..motion.executor import BimanualExecutor, ExecutionResult
+from ..motion.ik import pose_error
 from ..motion.keyposes import ArmTarget, BimanualKeyframe
 from ..proliferate.inject import WORLD, InjectedMotion, SubstepReport, anchor_object
 from ..spec.loader import LoadedTask
 from ..world.predicates import SubstepTracker
 from ..world.robot import ARMS
 from . import EvaluationError
+from .plans import GRIP_THRESHOLD, action_pose
 
 WAYPOINT_MIN_M = 0.01
 WAYPOINT_MIN_DEG = 5.0
-GRIP_THRESHOLD = 0.5
-
-
-def _pose(a7: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    if not np.all(np.isfinite(a7[:6])):
-        raise EvaluationError(f"the policy predicted a non-finite pose {np.round(a7, 4).tolist()}", reason="plan")
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(a7[3:6]).as_matrix()
-    T[:3, 3] = a7[:3]
-    return T
-
-
-def _turn_deg(A: np.ndarray, B: np.ndarray) -> float:
-    c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
 def arm_anchors(injected: InjectedMotion) -> dict[str, list[str]]:
@@ -73,12 +58,13 @@ def dense_waypoints(injected: InjectedMotion, dense: np.ndarray,
     for j in range(dense.shape[0]):
         targets = {}
         for i, a in enumerate(ARMS):
-            T = _pose(dense[j, i])
+            T = action_pose(dense[j, i])
             grip = "closed" if dense[j, i, 6] >= GRIP_THRESHOLD else "open"
             prev = last[a]
-            if prev is not None and grip == prev[1] and np.linalg.norm(T[:3, 3] - prev[0][:3, 3]) < WAYPOINT_MIN_M \
-                    and _turn_deg(T, prev[0]) < WAYPOINT_MIN_DEG:
-                continue
+            if prev is not None and grip == prev[1]:
+                moved_m, turned_deg = pose_error(prev[0], T)
+                if moved_m < WAYPOINT_MIN_M and turned_deg < WAYPOINT_MIN_DEG:
+                    continue
             if prev is None and grip == "open" and not anchors[a]:
                 continue                      # an arm the task never moves stays at home
             candidates = [f for f in anchors[a] if f != WORLD and f in frames]

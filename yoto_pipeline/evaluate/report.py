@@ -6,13 +6,12 @@ spec, checkpoints and seed is the same bytes.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..artifacts import atomic_write_text
+from ..artifacts import ArtifactError, atomic_write_text, read_stage_json
 from . import EvaluationError
 
 SCHEMA = "yoto.eval_report/1"
@@ -147,15 +146,10 @@ class SummaryReport(_Model):
 
 
 def _read(path: str | Path, name: str, schema: str) -> dict:
-    p = Path(path)
-    file = p / name if p.is_dir() else p
     try:
-        data = json.loads(file.read_text())
-    except (OSError, ValueError) as exc:
-        raise EvaluationError(f"{file}: cannot read ({exc})", reason="io") from exc
-    if not isinstance(data, dict) or data.get("schema") != schema:
-        raise EvaluationError(f"{file}: not a {schema} file", reason="io")
-    return data
+        return read_stage_json(path, name, schema, "evaluation report")
+    except ArtifactError as exc:
+        raise EvaluationError(str(exc), reason="io") from exc
 
 
 __all__ = ["EvalReport", "MethodEval", "SplitEval", "SubstepResult", "SummaryReport", "SummaryRow", "TrialFailure",

@@ -29,7 +29,6 @@ progress, and its TrialFailure names keyframe, arm, reason and detail.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..dataset.pointcloud import grouped_fps
 from ..dataset.writer import poses_to_states
@@ -45,12 +44,10 @@ from ..world.robot import ARMS
 from ..world.scene import build_scene
 from . import EvaluationError
 from .dense import dense_waypoints, execute_dense_scored
+from .plans import GRIP_THRESHOLD, action_pose
 from .metrics import calvin_length
 from .protocol import TrialSpec
 from .report import SubstepResult, TrialFailure, TrialResult
-
-GRIP_THRESHOLD = 0.5   # predicted grip >= this: closed (1 closed, 0 open)
-
 
 def policy_cloud(obs: tuple, observation: str, num_points: int, n_objects: int) -> np.ndarray:
     """The (P, 3) cloud a policy sees, sampled as the dataset's (augment.prepare)."""
@@ -67,17 +64,6 @@ def initial_state(rec: _Recorder, data) -> np.ndarray:
     """(26,) proprioception of both arms at the start (L then R), as a rollout's step 0."""
     T, opening = rec.tcp_poses(data), rec.openings(data)
     return np.concatenate([poses_to_states(T[i], opening[i]) for i in range(len(ARMS))]).astype(np.float32)
-
-
-def action_pose(a7: np.ndarray) -> np.ndarray:
-    """[pos 3, rotvec 3, grip] -> 4x4 TCP pose."""
-    a7 = np.asarray(a7, float)
-    if not np.all(np.isfinite(a7[:6])):
-        raise EvaluationError(f"the policy predicted a non-finite keypose {a7.round(4).tolist()}", reason="plan")
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(a7[3:6]).as_matrix()
-    T[:3, 3] = a7[:3]
-    return T
 
 
 def predicted_keyframes(injected: InjectedMotion, plan: PolicyPlan) -> list[BimanualKeyframe]:

@@ -15,10 +15,11 @@ deterministic seeding of random draws.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
+
+from ..artifacts import ArtifactError, read_stage_json
 
 
 class ProliferationError(RuntimeError):
@@ -40,15 +41,10 @@ class ProliferationError(RuntimeError):
 
 def read_report(path: str | Path, default_name: str, schema: str, what: str) -> dict:
     """The JSON of one stage result (a file, or a folder holding default_name), checked to be of schema."""
-    p = Path(path)
-    file = p / default_name if p.is_dir() else p
     try:
-        data = json.loads(file.read_text())
-    except (OSError, ValueError) as exc:
-        raise ProliferationError(f"{file}: cannot read the {what} ({exc})", reason="io") from exc
-    if not isinstance(data, dict) or data.get("schema") != schema:
-        raise ProliferationError(f"{file}: not a {schema} file", reason="io")
-    return data
+        return read_stage_json(path, default_name, schema, what)
+    except ArtifactError as exc:
+        raise ProliferationError(str(exc), reason="io") from exc
 
 
 def stable_int(text: str) -> int:
