@@ -5,7 +5,7 @@ import dagster as dg
 
 from yoto_pipeline.artifacts import stage_code_version
 from yoto_pipeline.dataset.reader import DatasetError
-from yoto_pipeline.dataset.remote import RemoteDatasetError, join
+from yoto_pipeline.dataset.remote import RemoteDatasetError, task_url
 from yoto_pipeline.spec import LoadedTask
 
 from .common import AUTOMATION, current_spec
@@ -46,7 +46,7 @@ def checkpoint_asset(task: LoadedTask) -> dg.AssetsDefinition:
             context.log.info(str(p))
         try:
             # published datasets are read from object storage, so a run pod needs no copy of the run folder
-            source = join(runs.datasets, name) if runs.datasets else layout.task_dir / DATASET
+            source = task_url(runs.datasets, name) if runs.datasets else layout.task_dir / DATASET
             s = train(source, spec, method, config.profile, out, resume=config.resume,
                       progress=progress)
         except (PolicyError, DatasetError, RemoteDatasetError) as exc:

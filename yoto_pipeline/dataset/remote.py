@@ -54,6 +54,11 @@ def join(url: str, *parts: str) -> str:
     return "/".join([url.rstrip("/"), *(p.strip("/") for p in parts)])
 
 
+def task_url(url: str, task: str) -> str:
+    """Where a task's published datasets live under the datasets URL (LATEST.json and the versions)."""
+    return join(url, task)
+
+
 @dataclass(frozen=True)
 class RemoteDataset:
     """Where one published dataset version lives."""
@@ -84,11 +89,11 @@ def publish(dataset_dir: str | os.PathLike, url: str, task: str) -> RemoteDatase
     if L.AUGMENTED_STORE not in names:
         raise RemoteDatasetError(f"{local}: no {L.AUGMENTED_STORE} to publish to {url}")
     version = _version(local / L.AUGMENTED_STORE)
-    task_url = join(url, task)
-    version_url = join(task_url, version)
-    fs = _fs(task_url)
+    folder = task_url(url, task)
+    version_url = join(folder, version)
+    fs = _fs(folder)
     try:
-        fs.makedirs(task_url, exist_ok=True)   # on S3 this creates the bucket if it is missing
+        fs.makedirs(folder, exist_ok=True)   # on S3 this creates the bucket if it is missing
         if fs.exists(version_url):    # an earlier, possibly interrupted, upload of this version
             fs.rm(version_url, recursive=True)
         stores = {}
@@ -97,16 +102,16 @@ def publish(dataset_dir: str | os.PathLike, url: str, task: str) -> RemoteDatase
             fs.put(str(local / name), target, recursive=True)
             stores[name] = target
         pointer = {"dataset_version": version, "stores": {n: join(version, n) for n in names}}
-        fs.pipe_file(join(task_url, LATEST), json.dumps(pointer, indent=1, sort_keys=True).encode())
+        fs.pipe_file(join(folder, LATEST), json.dumps(pointer, indent=1, sort_keys=True).encode())
     except OSError as exc:
         raise RemoteDatasetError(f"publishing {local} to {version_url} failed: {exc}") from exc
-    return RemoteDataset(task_url=task_url, dataset_version=version, stores=stores)
+    return RemoteDataset(task_url=folder, dataset_version=version, stores=stores)
 
 
-def latest(task_url: str) -> RemoteDataset:
-    """The dataset version <task_url>/LATEST.json points at."""
-    fs = _fs(task_url)
-    pointer_url = join(task_url, LATEST)
+def latest(folder: str) -> RemoteDataset:
+    """The dataset version <folder>/LATEST.json points at (folder: task_url(...))."""
+    fs = _fs(folder)
+    pointer_url = join(folder, LATEST)
     try:
         pointer = json.loads(fs.cat_file(pointer_url))
     except FileNotFoundError:
@@ -115,8 +120,8 @@ def latest(task_url: str) -> RemoteDataset:
     except (OSError, ValueError) as exc:
         raise RemoteDatasetError(f"{pointer_url}: unreadable ({exc})") from exc
     try:
-        stores = {n: join(task_url, rel) for n, rel in pointer["stores"].items()}
-        return RemoteDataset(task_url=task_url, dataset_version=str(pointer["dataset_version"]), stores=stores)
+        stores = {n: join(folder, rel) for n, rel in pointer["stores"].items()}
+        return RemoteDataset(task_url=folder, dataset_version=str(pointer["dataset_version"]), stores=stores)
     except (KeyError, AttributeError, TypeError) as exc:
         raise RemoteDatasetError(f"{pointer_url}: expected dataset_version and stores, got {pointer!r}") from exc
 
