@@ -94,12 +94,13 @@ def plan_latency_ms(config, data, task_name: str, plans: int) -> tuple[float, fl
     policy = LoadedPolicy(model, config, data.layout, {"dataset": {"version": "bench"}})
     cloud = data.points[0].numpy()
     state = data.state[0].numpy()
+    labels = data.labels[0].numpy()
     for _ in range(5):
-        policy.plan(cloud, state)
+        policy.plan(cloud, state, labels=labels)
     wall, cpu = [], []
     for i in range(plans):
         w, c = _clocks()
-        policy.plan(cloud, state, seed=i)
+        policy.plan(cloud, state, seed=i, labels=labels)
         w2, c2 = _clocks()
         wall.append(w2 - w)
         cpu.append(c2 - c)

@@ -210,6 +210,16 @@ def write_store(path: str | os.PathLike, task: ToyTask, *, rollouts: int = 4, mu
             instances.append([inst[o] for o in task.objects])
     K = len(task.motion_mask)
     E = len(eps)
+    # the object each action moves with: its own keyframe's object, else the one it last moved with
+    # (the world, -1, before its first move), as proliferate.rollout.holding_actions records it
+    rel = _task_keyposes_rel(task)
+    anchor = np.full((K, 2), -1, np.int64)
+    for a, arm in enumerate(("L", "R")):
+        o = -1
+        for k in range(K):
+            if arm in rel[k]:
+                o = task.objects.index(rel[k][arm]["object"])
+            anchor[k, a] = o
     arrays = {
         "data/action": np.concatenate([e["action"] for e in eps]).astype(np.float32),
         "data/state": np.concatenate([e["state"] for e in eps]).astype(np.float32),
@@ -232,7 +242,8 @@ def write_store(path: str | os.PathLike, task: ToyTask, *, rollouts: int = 4, mu
              "objects": list(task.objects), "instances": {o: list(v) for o, v in task.instances.items()},
              "motion_mask": [list(m) for m in task.motion_mask], "keyframe_count": K,
              "num_points": num_points, "dense_horizon": dense_horizon, "augmented": multiplier > 0,
-             "multiplier": multiplier, "spec_hash": spec_hash, "dataset_version": digest.hexdigest()[:16]}
+             "multiplier": multiplier, "spec_hash": spec_hash, "dataset_version": digest.hexdigest()[:16],
+             "action_anchor": anchor.tolist()}
     tmp = path.with_name(f".{path.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     group = zarr.open_group(str(tmp), mode="w", zarr_format=L.ZARR_FORMAT)

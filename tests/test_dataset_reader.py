@@ -44,6 +44,9 @@ def test_open_reads_attrs_and_episode_views(store_path):
     assert s.clouds("object").shape == (9, 96, 3) and s.clouds("scene").shape == (9, 96, 3)
     assert s.dense_actions().shape == (9, 32, 2, 7)
     assert s.categories(0) == ("small_cabinet", "tea")
+    # the object each action moves with (-1, the world, while an arm is still at home)
+    assert info.action_anchor is not None and len(info.action_anchor) == 6
+    assert info.action_anchor[0][0] == -1 and all(-1 <= v < 2 for m in info.action_anchor for v in m)
 
 
 @pytest.mark.parametrize("kind,arrangement,obs,shape", [
@@ -60,6 +63,12 @@ def test_dataset_items_in_each_representation(store_path, kind, arrangement, obs
     # the 48 points are a subset of the stored cloud (farthest-point sample)
     full = torch.from_numpy(s.clouds(obs)[3])
     assert (item["points"][:, None, :] == full[None]).all(-1).any(1).all()
+    # each keeps its object label (the object cloud's meta/point_object; the scene cloud has none)
+    if obs == "object":
+        where = (item["points"][:, None, :] == full[None]).all(-1).float().argmax(1).numpy()
+        np.testing.assert_array_equal(item["labels"].numpy(), s.array("meta/point_object")[3][where])
+    else:
+        assert (item["labels"] == -1).all()
     batch = ds.batch(np.array([0, 5, 7]))
     assert batch["action"].shape == (3,) + shape
     torch.testing.assert_close(batch["action"][1], ds[5]["action"])
@@ -106,6 +115,8 @@ def test_resolve_store_picks_augmented_or_plain(tmp_path):
      r"episode 0 keyframe 0 has mask \[1, 1\]"),
     (lambda p: _rewrite(p, "data/keyframe", np.tile(np.arange(6, dtype=np.int16)[::-1], 9)), "data/keyframe: episode 0"),
     (lambda p: _rewrite(p, "meta/instance", np.full((9, 2), 7, np.int16)), "instance index 7"),
+    (lambda p: zarr.open_group(str(p), mode="r+", zarr_format=2).attrs.update({"action_anchor": [[0, 5]] * 6}),
+     r"attrs\['action_anchor'\]: expected 6 pairs of object indices in \[-1, 2\)"),
 ])
 def test_validation_errors_name_store_and_key(store_path, tmp_path, breakage, match):
     p = _copy(store_path, tmp_path)

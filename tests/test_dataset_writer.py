@@ -23,7 +23,7 @@ K, P, N_OBJ = 6, 32, 2
 ATTRS = {"schema": layout.SCHEMA, "task": "t", "synchronous": False, "objects": ["a", "b"],
          "instances": {"a": ["x"], "b": ["y", "z"]}, "motion_mask": [[1, 0]] * K, "keyframe_count": K,
          "num_points": P, "dense_horizon": layout.DENSE_HORIZON, "augmented": True, "multiplier": 3,
-         "spec_hash": "0123"}
+         "spec_hash": "0123", "action_anchor": [[0, -1]] * K}
 
 
 def batch(e: int, seed: int) -> EpisodeBatch:

@@ -51,7 +51,7 @@ class EditedTeaching:
         self.paired = np.stack([poses_to_actions(P[:, i], grip[:, i]) for i in range(2)], axis=1)
         self.calls = []
 
-    def plan(self, cloud, state, seed=0):
+    def plan(self, cloud, state, seed=0, labels=None):
         self.calls.append((np.asarray(cloud).shape, np.asarray(state).shape, seed))
         return PolicyPlan(paired=self.paired, per_arm={}, sequence=self.paired, kind="keyframes",
                           arrangement="paired")
@@ -72,7 +72,7 @@ class ExecutedTrajectory:
         P[:, 0, 2, 3] -= sink_m
         self.paired = np.stack([poses_to_actions(P[:, i], arrays.dense_grip[:, i]) for i in range(2)], axis=1)
 
-    def plan(self, cloud, state, seed=0):
+    def plan(self, cloud, state, seed=0, labels=None):
         return PolicyPlan(paired=self.paired, per_arm={}, sequence=self.paired, kind="dense", arrangement="paired")
 
 

@@ -57,14 +57,17 @@ def _move_feats(f, Q, lam, t):
 
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
-@pytest.mark.parametrize("knn,frame", [(0, "gravity"), (4, "gravity"), (0, "frozen"), (4, "learned")])
+@pytest.mark.parametrize("knn,frame", [(0, "workcell"), (4, "workcell"), (0, "gravity"), (4, "gravity"),
+                                       (0, "frozen"), (4, "learned")])
 def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     torch.manual_seed(0)
     enc = SIM3Encoder(hidden=16, layers=4, knn=knn, frame=frame).to(dtype)
     pts = torch.from_numpy(store.clouds("object")[:3]).to(dtype)
     Q, lam, t = _similarity(1, dtype)
     up = torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
-    a, b = enc(pts, up), enc(pts @ Q.T * lam + t, Q @ up)
+    # the workcell frame's reference (the arms' TCP baseline) is a direction: it rotates, nothing else
+    ref = torch.randn(3, 3, generator=torch.Generator().manual_seed(9)).to(dtype)
+    a, b = enc(pts, up, reference=ref), enc(pts @ Q.T * lam + t, Q @ up, reference=ref @ Q.T)
     torch.testing.assert_close(b.center, a.center @ Q.T * lam + t, atol=tol, rtol=0)
     torch.testing.assert_close(b.scale, a.scale * lam, atol=tol, rtol=0)
     torch.testing.assert_close(b.frame, Q @ a.frame, atol=tol, rtol=0)
@@ -74,7 +77,13 @@ def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     # a proper frame, and the features do not depend on the order of the points
     torch.testing.assert_close(torch.linalg.det(a.frame), torch.ones(3, dtype=dtype), atol=1e-6, rtol=0)
     perm = torch.randperm(pts.shape[1], generator=torch.Generator().manual_seed(2))
-    torch.testing.assert_close(enc(pts[:, perm]).invariant, a.invariant, atol=tol * 10, rtol=0)
+    torch.testing.assert_close(enc(pts[:, perm], up, reference=ref).invariant, a.invariant, atol=tol * 10, rtol=0)
+
+
+def test_workcell_frame_needs_its_reference(store):
+    enc = SIM3Encoder(hidden=8, layers=2, frame="workcell")
+    with pytest.raises(ValueError, match="reference"):
+        enc(torch.from_numpy(store.clouds("object")[:1]))
 
 
 def _frame_yaw(enc, clouds: np.ndarray) -> np.ndarray:
@@ -117,7 +126,9 @@ def _policy(store, method):
     feats = torch.from_numpy(actions_to_features(data["action"].numpy()))
     torch.manual_seed(0)
     model = make_policy(cfg, layout)
-    model.fit_normalizer(data["points"], data["state"], feats)
+    if cfg.action_anchor == "object":
+        model.set_anchors(layout.step_anchors(store.info.action_anchor))
+    model.fit_normalizer(data["points"], data["state"], feats, data["labels"])
     # perturb every weight away from its initialization so the check is not on a near-constant net
     with torch.no_grad():
         for p in model.parameters():
@@ -128,10 +139,10 @@ def _policy(store, method):
 @pytest.mark.parametrize("method", ["bidp", "equibot"])
 def test_policy_predictions_transform_with_the_cloud(store, method):
     model, cfg, layout, data = _policy(store, method)
-    pts, st = data["points"][:2], data["state"][:2]
+    pts, st, lab = data["points"][:2], data["state"][:2], data["labels"][:2]
     Q, lam, t = _similarity(3, torch.float32, about_up=True)
-    out = model.predict(pts, st, torch.Generator().manual_seed(5))
-    moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
+    out = model.predict(pts, st, torch.Generator().manual_seed(5), lab)
+    moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5), lab)
     expect = _move_feats(out, Q, lam, t)
     torch.testing.assert_close(moved[..., :3], expect[..., :3], atol=2e-5 * lam, rtol=0)
     torch.testing.assert_close(moved[..., 3:], expect[..., 3:], atol=1e-4, rtol=0)
@@ -145,11 +156,12 @@ def test_loaded_policy_plan_is_equivariant(store):
     policy = LoadedPolicy(model, cfg, layout, {"dataset": {"version": "x"}}, trace=True)
     assert policy.traced
     cloud, state = store.clouds("object")[1], store.initial_state()[1]
+    labels = store.array("meta/point_object")[1]
     Q, lam, t = _similarity(7, torch.float64, about_up=True)
     Qn, tn = Q.numpy(), t.numpy()
-    a = policy.plan(cloud, state, seed=3)
+    a = policy.plan(cloud, state, seed=3, labels=labels)
     st = _move_state(torch.from_numpy(state[None].astype(np.float64)), Q, lam, t)[0].numpy()
-    b = policy.plan(cloud @ Qn.T * lam + tn, st, seed=3)
+    b = policy.plan(cloud @ Qn.T * lam + tn, st, seed=3, labels=labels)
     np.testing.assert_allclose(b.paired[..., :3], a.paired[..., :3] @ Qn.T * lam + tn, atol=1e-4)
     Ra = Rotation.from_rotvec(a.paired[..., 3:6].reshape(-1, 3)).as_matrix()
     Rb = Rotation.from_rotvec(b.paired[..., 3:6].reshape(-1, 3)).as_matrix()
@@ -157,7 +169,7 @@ def test_loaded_policy_plan_is_equivariant(store):
     np.testing.assert_array_equal(b.paired[..., 6], a.paired[..., 6])
     model.head._traced = None                      # back to eager execution
     model.__dict__.pop("_traced_encoder")
-    eager = policy.plan(cloud, state, seed=3)
+    eager = policy.plan(cloud, state, seed=3, labels=labels)
     np.testing.assert_allclose(eager.sequence, a.sequence, atol=1e-5)
 
 
@@ -168,3 +180,25 @@ def test_dp3_is_not_equivariant(store):
     out = model.predict(pts, st, torch.Generator().manual_seed(5))
     moved = model.predict(pts @ Q.T * lam + t, _move_state(st, Q, lam, t), torch.Generator().manual_seed(5))
     assert (moved[..., :3] - _move_feats(out, Q, lam, t)[..., :3]).abs().max() > 1e-2
+
+
+def test_object_anchored_positions_are_measured_from_their_objects_points(store):
+    """BiDP's anchors: a step tied to object o is measured from the centroid of o's points, a step of an
+    arm still at home (anchor -1) or of an object with no point in the cloud from the cloud's."""
+    model, cfg, layout, data = _policy(store, "bidp")
+    assert cfg.action_anchor == "object" and model.needs_labels
+    assert set(model.step_anchor.flatten().tolist()) == {0, 1}  # toy_async: L the cabinet, R the item
+    anchors = model.step_anchor.clone()
+    anchors[0, 0] = -1                                            # as if the first step were the world's
+    model.set_anchors(anchors)
+    pts, lab = data["points"][:2], data["labels"][:2]
+    centres = model._centres(pts, lab, pts.mean(dim=1))
+    for s, g in np.ndindex(*anchors.shape):
+        o = int(anchors[s, g])
+        for b in range(2):
+            want = pts[b].mean(0) if o < 0 else pts[b][lab[b] == o].mean(0)
+            torch.testing.assert_close(centres[b, s, g], want)
+    gone = torch.where(lab == 1, torch.zeros_like(lab), lab)     # the item not seen at all
+    centres = model._centres(pts, gone, pts.mean(dim=1))
+    s, g = (int(v) for v in torch.nonzero(anchors == 1)[0])
+    torch.testing.assert_close(centres[:, s, g], pts.mean(dim=1))

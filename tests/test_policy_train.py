@@ -60,7 +60,8 @@ def test_small_bidp_overfits_a_handful_of_demonstrations(drawer, tmp_path):
     data = prepare_data(folder, drawer.spec, cfg)
     errors, grips = [], []
     for e in data.episodes:
-        plan = policy.plan(data.store.clouds("object")[e], data.store.initial_state()[e])
+        plan = policy.plan(data.store.clouds("object")[e], data.store.initial_state()[e],
+                           labels=data.store.array("meta/point_object")[e])
         truth = data.store.keyposes()[e]
         errors.append(np.linalg.norm(plan.paired[..., :3] - truth[..., :3], axis=-1))
         grips.append(plan.paired[..., 6] == truth[..., 6])
@@ -116,16 +117,22 @@ def test_outputs_record_config_and_dataset_and_plan_shapes(drawer, lid, drawer_d
     policy = load_policy(tmp_path / "bidp", trace=False)
     st = prepare_data(drawer_data, drawer.spec, cfg).store
     K = st.info.keyframe_count
-    plan = policy.plan(st.clouds("object")[0], st.initial_state()[0])
+    labels = st.array("meta/point_object")[0]
+    plan = policy.plan(st.clouds("object")[0], st.initial_state()[0], labels=labels)
     assert plan.paired.shape == (K, 2, 7) and plan.sequence.shape == (K, 1, 7)
     assert set(np.unique(plan.paired[..., 6])) <= {0.0, 1.0}
     mask = st.info.motion_mask
     assert plan.per_arm["L"].keyframes == tuple(k for k, m in enumerate(mask) if m[0])
     assert plan.per_arm["R"].actions.shape == (sum(m[1] for m in mask), 7)
     with pytest.raises(PolicyError, match="state must be"):
-        policy.plan(st.clouds("object")[0], np.zeros(13))
+        policy.plan(st.clouds("object")[0], np.zeros(13), labels=labels)
     with pytest.raises(PolicyError, match="needs at least 48"):
-        policy.plan(st.clouds("object")[0][:10], st.initial_state()[0])
+        policy.plan(st.clouds("object")[0][:10], st.initial_state()[0], labels=labels[:10])
+    # BiDP measures its positions from the objects' points: it needs to know which points are which
+    with pytest.raises(PolicyError, match="needs labels"):
+        policy.plan(st.clouds("object")[0], st.initial_state()[0])
+    with pytest.raises(PolicyError, match="one object index per point"):
+        policy.plan(st.clouds("object")[0], st.initial_state()[0], labels=labels[:5])
 
     # synchronous task: 2K single-arm actions, alternating arms
     lid_data = write_dataset_dir(tmp_path / "lid", ToyTask.from_spec(lid.spec), rollouts=3, multiplier=1,
@@ -133,7 +140,7 @@ def test_outputs_record_config_and_dataset_and_plan_shapes(drawer, lid, drawer_d
     train(lid_data, lid, _tiny("bidp", epochs=1), "quick", tmp_path / "lid_out", resume=False)
     lp = load_policy(tmp_path / "lid_out", trace=False)
     ls = prepare_data(lid_data, lid.spec, lp.config).store
-    plan = lp.plan(ls.clouds("object")[0], ls.initial_state()[0])
+    plan = lp.plan(ls.clouds("object")[0], ls.initial_state()[0], labels=ls.array("meta/point_object")[0])
     K = ls.info.keyframe_count
     assert plan.sequence.shape == (2 * K, 1, 7) and plan.paired.shape == (K, 2, 7)
     assert plan.per_arm["L"].keyframes == tuple(range(K))
@@ -154,7 +161,8 @@ def test_every_method_and_table3_switch_trains_from_the_same_folder(drawer, draw
     assert data.layout.kind == cfg.actions and data.layout.arrangement == cfg.arrangement
     assert data.points.shape[1:] == (48, 3)
     model = build_policy(cfg, data.layout, data, drawer.spec.name)
-    loss = model.compute_loss(data.points[:3], data.state[:3], data.feats[:3], torch.Generator().manual_seed(0))
+    loss = model.compute_loss(data.points[:3], data.state[:3], data.feats[:3], torch.Generator().manual_seed(0),
+                              data.labels[:3])
     loss.backward()
     assert torch.isfinite(loss) and loss > 0
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.encoder.parameters())
@@ -169,8 +177,12 @@ def test_table3_rows_are_switch_settings():
     assert (rows[7].observation, rows[7].actions, rows[7].arrangement, rows[7].augmented) == \
         ("object", "keyframes", "reorganized", True)
     # the rows differ from BiDP in the switches only
-    strip = lambda c: c.model_dump(exclude={"method", "observation", "actions", "arrangement", "augmented"})  # noqa: E731
+    strip = lambda c: c.model_dump(exclude={"method", "observation", "actions", "arrangement", "augmented",  # noqa: E731
+                                            "action_anchor"})
     assert all(strip(c) == strip(rows[7]) for c in rows.values())
+    # positions measured from the moving object where the labelled object cloud and keyposes allow
+    assert all(c.action_anchor == ("object" if (c.observation, c.actions) == ("object", "keyframes") else "cloud")
+               for c in rows.values())
     eq, dp3 = method_config("equibot", "quick", prof), method_config("dp3", "quick", prof)
     assert (eq.observation, eq.arrangement, eq.encoder.kind) == ("scene", "paired", "sim3_vn")
     assert (dp3.observation, dp3.actions, dp3.encoder.kind) == ("scene", "dense", "mlp")

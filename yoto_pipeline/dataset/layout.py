@@ -68,6 +68,8 @@ ATTRS = {
     "multiplier": "transforms per rollout (0 for the plain set)",
     "spec_hash": "hash of the task spec the data came from",
     "dataset_version": "hash of the stored arrays (what a checkpoint records)",
+    "action_anchor": "(K, 2) per keyframe and arm, the object index (into objects) whose motion carries "
+                     "that action in every episode, -1 the world (an arm still at home)",
 }
 
 # Store names under the augmented_dataset asset folder.

@@ -54,6 +54,8 @@ class StoreInfo:
     dataset_version: str
     num_episodes: int
     num_steps: int
+    # (K, 2) object index each action moves with (-1 the world); None in stores written before it
+    action_anchor: tuple[tuple[int, int], ...] | None = None
 
     def action_layout(self, kind: str, arrangement: str) -> ActionLayout:
         return ActionLayout(kind=kind, arrangement=arrangement, motion_mask=self.motion_mask,  # type: ignore[arg-type]
@@ -298,11 +300,20 @@ def read_info(path: str | os.PathLike) -> tuple[zarr.Group, StoreInfo]:
             e = int(np.argmax((inst[:, j] < 0) | (inst[:, j] >= n)))
             raise _fail(path, "meta/instance", f"episode {e}: instance index {int(inst[e, j])} of object "
                                                f"{obj!r} is outside its {n} categories")
+    anchor_raw = attrs.get("action_anchor")
+    anchor = None
+    if anchor_raw is not None:
+        if (not isinstance(anchor_raw, list) or len(anchor_raw) != K
+                or any(not isinstance(m, list) or len(m) != 2 or any(not isinstance(v, int) or not -1 <= v < n_obj
+                                                                    for v in m) for m in anchor_raw)):
+            raise _fail(path, "attrs['action_anchor']", f"expected {K} pairs of object indices in [-1, {n_obj}), "
+                                                        f"got {anchor_raw!r}")
+        anchor = tuple((int(a), int(b)) for a, b in anchor_raw)
     info = StoreInfo(path=path, task=task, synchronous=synchronous, objects=objects,
                      instances={o: tuple(instances_raw[o]) for o in objects}, motion_mask=mask,
                      keyframe_count=K, num_points=P, dense_horizon=H, augmented=augmented,
                      multiplier=multiplier, spec_hash=spec_hash, dataset_version=version,
-                     num_episodes=E, num_steps=T)
+                     num_episodes=E, num_steps=T, action_anchor=anchor)
     return group, info
 
 
@@ -350,12 +361,17 @@ class PolicyDataset(torch.utils.data.Dataset):
 
     def _gather(self, episodes: np.ndarray) -> dict[str, torch.Tensor]:
         cloud = self.store.clouds(self.observation, episodes)
-        cloud = subsample(cloud, self.num_points)
+        # which object each point is: meta/point_object for the object cloud; the scene cloud stores
+        # none, so every point of it is -1 (not attributed)
+        labels = (self.store.rows("meta/point_object", episodes).astype(np.int64) if self.observation == "object"
+                  else np.full(cloud.shape[:2], -1, np.int64))
+        cloud, labels = subsample(cloud, self.num_points, labels=labels)
         state = self.store.initial_state(episodes).astype(np.float32)
         paired = (self.store.dense_actions(episodes) if self.layout.kind == "dense"
                   else self.store.keyposes(episodes))
         action = self.layout.encode(paired).astype(np.float32)
         return {"points": torch.from_numpy(np.ascontiguousarray(cloud)),
+                "labels": torch.from_numpy(np.ascontiguousarray(labels)),
                 "state": torch.from_numpy(np.ascontiguousarray(state)),
                 "action": torch.from_numpy(np.ascontiguousarray(action)),
                 "episode": torch.from_numpy(episodes.copy())}

@@ -49,14 +49,17 @@ from .metrics import calvin_length
 from .protocol import TrialSpec
 from .report import SubstepResult, TrialFailure, TrialResult
 
-def policy_cloud(obs: tuple, observation: str, num_points: int, n_objects: int) -> np.ndarray:
-    """The (P, 3) cloud a policy sees, sampled as the dataset's (augment.prepare)."""
+def policy_cloud(obs: tuple, observation: str, num_points: int, n_objects: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (P, 3) cloud a policy sees, sampled as the dataset's (augment.prepare), and the (P,) object
+    index of each of its points (-1 for the scene's table and arms)."""
     obj_pts, obj_lab, scene_pts, scene_lab = obs[:4]
     groups = list(range(n_objects))
     if observation == "object":
-        return np.asarray(obj_pts[grouped_fps(obj_pts, obj_lab, groups, num_points)], np.float32)
+        idx = grouped_fps(obj_pts, obj_lab, groups, num_points)
+        return np.asarray(obj_pts[idx], np.float32), np.asarray(obj_lab[idx], np.int64)
     if observation == "scene":
-        return np.asarray(scene_pts[grouped_fps(scene_pts, scene_lab, [-1, *groups], num_points)], np.float32)
+        idx = grouped_fps(scene_pts, scene_lab, [-1, *groups], num_points)
+        return np.asarray(scene_pts[idx], np.float32), np.asarray(scene_lab[idx], np.int64)
     raise EvaluationError(f"unknown policy observation {observation!r} (object | scene)", reason="invalid_policy")
 
 
@@ -133,8 +136,8 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
     except PerceptionError as exc:
         return failed_before_execution("observation", str(exc)), video
     try:
-        cloud = policy_cloud(obs, policy.observation, policy.num_points, len(names))
-        plan = policy.plan(cloud, state, seed=trial.plan_seed)
+        cloud, labels = policy_cloud(obs, policy.observation, policy.num_points, len(names))
+        plan = policy.plan(cloud, state, seed=trial.plan_seed, labels=labels)
         if plan.kind == "dense":
             keyframes = dense_waypoints(injected, plan.paired, scene_frames(scene, data))
         else:

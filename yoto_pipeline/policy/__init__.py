@@ -4,7 +4,7 @@
 
     from yoto_pipeline.policy import train, load_policy
     summary = train(dataset_dir, task_spec, "bidp", "quick", out_dir)
-    plan = load_policy(out_dir).plan(point_cloud, state)
+    plan = load_policy(out_dir).plan(point_cloud, state, labels=labels)
 
 Imports are lazy so that light modules (actions, config) load without building torch models.
 """

@@ -160,6 +160,19 @@ class ActionLayout:
             out[arm] = ArmPlan(arm, ks, paired[list(ks), a, :].copy())
         return out
 
+    def step_anchors(self, action_anchor) -> np.ndarray:
+        """(K, 2) object index each paired action moves with (the store's attrs['action_anchor'])
+        -> (S, G) the same per predicted step and group; -1 (the world) throughout for dense steps,
+        which change object along the way."""
+        anchor = np.asarray(action_anchor, dtype=np.int64)
+        if anchor.shape != (self.keyframe_count, len(ARMS)):
+            raise PolicyError(f"{self.describe()}: action anchors must be ({self.keyframe_count}, 2), got {anchor.shape}")
+        if self.kind == "dense":
+            return np.full((self.steps, self.groups), -1, np.int64)
+        if self.arrangement == "paired":
+            return anchor.copy()
+        return np.array([[anchor[k, a]] for k, a in self.slots], np.int64)
+
     # ------------------------------------------------------------------ step descriptors
     def step_features(self) -> np.ndarray:
         """(S, 4) float32 descriptors of each predicted step, fed to the noise predictor beside the

@@ -28,7 +28,7 @@ class EncoderConfig(Strict):
     hidden: PositiveInt = 64                      # VN channels (sim3_vn)
     layers: int = Field(4, ge=2)                  # VN layers (sim3_vn)
     knn: int = Field(0, ge=0)                     # neighbours of the first VN layer; 0 = none
-    frame: Literal["gravity", "frozen", "learned"] = "gravity"  # equivariant frame (sim3_vn; see SIM3Encoder)
+    frame: Literal["workcell", "gravity", "frozen", "learned"] = "workcell"  # equivariant frame (sim3_vn; SIM3Encoder)
     widths: tuple[PositiveInt, ...] = (64, 128, 256)  # per-point MLP (mlp)
     out_dim: PositiveInt = 64                     # pooled feature size (mlp)
 
@@ -79,6 +79,10 @@ class PolicyConfig(Strict):
     augmented: bool
     num_points: PositiveInt
     exclude_held_out: bool = True                 # spec objects' held_out categories never train
+    # where a predicted position is measured from (BiDP family): "cloud", the centroid of the whole
+    # cloud (the paper's canonicalization); "object", the centroid of the points of the object the
+    # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
+    action_anchor: Literal["cloud", "object"] = "cloud"
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -93,6 +97,9 @@ class PolicyConfig(Strict):
         if self.actions == "dense" and self.arrangement == "reorganized":
             raise ValueError("arrangement 'reorganized' needs actions 'keyframes': the motion mask orders "
                              "keyposes; the dense trajectory exists only paired")
+        if self.action_anchor == "object" and (self.observation != "object" or self.family == "dp3"):
+            raise ValueError("action_anchor 'object' needs the labelled object cloud (observation 'object') "
+                             "and an equivariant policy (family bidp or equibot)")
         equivariant = self.family in ("bidp", "equibot")
         if equivariant != (self.encoder.kind == "sim3_vn"):
             raise ValueError(f"family {self.family!r} needs encoder kind "

@@ -1,12 +1,14 @@
 """A trained policy, loaded for closed-loop evaluation.
 
     policy = load_policy(out_dir)                     # the checkpoint folder or policy.pt
-    plan = policy.plan(point_cloud, state)            # (P, 3) world cloud, (26,) proprioception
+    plan = policy.plan(point_cloud, state, labels=labels)  # (P, 3) world cloud, (26,) proprioception,
+                                                           # (P,) object index per point (spec order)
     plan.paired        # (K, 2, 7) [pos, rotvec, grip] per keyframe and arm (H steps for dense methods)
     plan.per_arm["L"]  # ArmPlan: the keyframes where L moves and its actions (paper Eq. 2 split)
 
 The cloud must be the kind the policy was trained on (policy.observation: "object" = the task's
-objects only, "scene" = the whole scene); it is farthest-point sampled to policy.num_points.
+objects only, "scene" = the whole scene); it is farthest-point sampled to policy.num_points. An
+object-anchored policy (policy.needs_labels, BiDP by default) also needs each point's object label.
 Planning is deterministic for a given seed (DDIM with eta 0 from seeded noise).
 """
 from __future__ import annotations
@@ -60,7 +62,13 @@ class LoadedPolicy:
     def dataset_version(self) -> str:
         return self.meta["dataset"]["version"]
 
-    def _inputs(self, point_cloud: np.ndarray, state: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def needs_labels(self) -> bool:
+        """Whether plan() needs each point's object label (an object-anchored policy)."""
+        return bool(self.model.needs_labels)
+
+    def _inputs(self, point_cloud: np.ndarray, state: np.ndarray,
+                labels: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         cloud = np.asarray(point_cloud, dtype=np.float32)
         if cloud.ndim != 2 or cloud.shape[1] != 3:
             raise PolicyError(f"point_cloud must be (P, 3) world coordinates, got {cloud.shape}")
@@ -71,14 +79,28 @@ class LoadedPolicy:
         st = np.asarray(state, dtype=np.float32)
         if st.shape != (STATE_DIM,):
             raise PolicyError(f"state must be ({STATE_DIM},) (L then R, 13 each), got {st.shape}")
-        cloud = subsample(cloud, self.num_points)
+        if labels is None and self.needs_labels:
+            raise PolicyError(f"{self.config.method} measures its actions from the objects' points: plan() needs "
+                              f"labels, the object index of every point")
         dev = next(self.model.parameters()).device
-        return torch.from_numpy(cloud)[None].to(dev), torch.from_numpy(st)[None].to(dev)
+        if labels is None:
+            cloud = subsample(cloud, self.num_points)
+            return torch.from_numpy(cloud)[None].to(dev), torch.from_numpy(st)[None].to(dev), None
+        lab = np.asarray(labels)
+        if lab.shape != (cloud.shape[0],):
+            raise PolicyError(f"labels must be one object index per point ({cloud.shape[0]},), got {lab.shape}")
+        cloud, lab = subsample(cloud, self.num_points, labels=lab.astype(np.int64))
+        return (torch.from_numpy(cloud)[None].to(dev), torch.from_numpy(st)[None].to(dev),
+                torch.from_numpy(lab)[None].to(dev))
 
-    def plan(self, point_cloud: np.ndarray, state: np.ndarray, seed: int = 0) -> PolicyPlan:
-        pts, st = self._inputs(point_cloud, state)
+    def plan(self, point_cloud: np.ndarray, state: np.ndarray, seed: int = 0,
+             labels: np.ndarray | None = None) -> PolicyPlan:
+        """labels: (P,) object index of each point of point_cloud (spec order; -1 none), which an
+        object-anchored policy (needs_labels) requires and every other policy ignores."""
+        pts, st, lab = self._inputs(point_cloud, state, labels)
         with torch.inference_mode():
-            feats = self.model.predict(pts, st, torch.Generator().manual_seed(seed))
+            feats = self.model.predict(pts, st, torch.Generator().manual_seed(seed),
+                                       lab if self.needs_labels else None)
         seq = features_to_actions(feats[0].cpu().numpy())                    # (S, G, 7)
         paired = self.layout.decode(seq, initial_keyposes(np.asarray(state, dtype=np.float64)))
         return PolicyPlan(paired=paired, per_arm=self.layout.split_per_arm(paired), sequence=seq,

@@ -32,8 +32,13 @@ class DiffusionPolicy(nn.Module):
         self.head: DiffusionHead  # set by the subclass once its condition size is known
 
     # ------------------------------------------------------------------ subclass interface
-    def observe(self, points: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, Any]:
-        """(B, N, 3) world cloud, (B, 26) state -> (B, C) condition and a context for to_x/from_x."""
+    # whether observe() needs each point's object label (the object-anchored BiDP)
+    needs_labels: bool = False
+
+    def observe(self, points: torch.Tensor, state: torch.Tensor,
+                labels: torch.Tensor | None = None) -> tuple[torch.Tensor, Any]:
+        """(B, N, 3) world cloud, (B, 26) state, (B, N) object label per point (-1 none) -> (B, C)
+        condition and a context for to_x/from_x."""
         raise NotImplementedError
 
     def to_x(self, feats: torch.Tensor, ctx: Any) -> torch.Tensor:
@@ -43,13 +48,20 @@ class DiffusionPolicy(nn.Module):
     def from_x(self, x: torch.Tensor, ctx: Any) -> torch.Tensor:
         raise NotImplementedError
 
-    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor) -> None:
+    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
+             labels: torch.Tensor | None) -> None:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ shared
-    def _check(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor | None = None) -> None:
+    def _check(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor | None = None,
+               labels: torch.Tensor | None = None) -> None:
         if points.ndim != 3 or points.shape[-1] != 3:
             raise PolicyError(f"points must be (B, N, 3), got {tuple(points.shape)}")
+        if labels is not None and labels.shape != points.shape[:2]:
+            raise PolicyError(f"labels must be one per point {tuple(points.shape[:2])}, got {tuple(labels.shape)}")
+        if labels is None and self.needs_labels:
+            raise PolicyError(f"{self.config.method}: its actions are anchored on objects, so it needs each "
+                              f"point's object label")
         if state.shape != (points.shape[0], STATE_DIM):
             raise PolicyError(f"state must be (B, {STATE_DIM}), got {tuple(state.shape)}")
         if feats is not None and feats.shape[1:] != (self.layout.steps, self.groups, ARM_FEATURE_DIM):
@@ -57,18 +69,19 @@ class DiffusionPolicy(nn.Module):
                               f"{self.groups}, {ARM_FEATURE_DIM}), got {tuple(feats.shape)}")
 
     @torch.no_grad()
-    def fit_normalizer(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor) -> None:
+    def fit_normalizer(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
+                       labels: torch.Tensor | None = None) -> None:
         """Fit on the whole training set (world-frame features), once, before training."""
-        self._check(points, state, feats)
-        self._fit(points, state, feats)
+        self._check(points, state, feats, labels)
+        self._fit(points, state, feats, labels)
         self.normalizer_fitted.fill_(True)
 
     def compute_loss(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
-                     generator: torch.Generator) -> torch.Tensor:
+                     generator: torch.Generator, labels: torch.Tensor | None = None) -> torch.Tensor:
         if not bool(self.normalizer_fitted):
             raise PolicyError("fit_normalizer() must run before training")
-        self._check(points, state, feats)
-        cond, ctx = self.observe(points, state)
+        self._check(points, state, feats, labels)
+        cond, ctx = self.observe(points, state, labels)
         x0 = self.to_x(feats, ctx)
         draws = self.config.optim.noise_draws
         if draws > 1:
@@ -77,10 +90,11 @@ class DiffusionPolicy(nn.Module):
         return self.head.loss(x0, cond, generator)
 
     @torch.no_grad()
-    def predict(self, points: torch.Tensor, state: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    def predict(self, points: torch.Tensor, state: torch.Tensor, generator: torch.Generator,
+                labels: torch.Tensor | None = None) -> torch.Tensor:
         """DDIM sample -> (B, S, G, 10) world-frame features."""
-        self._check(points, state)
-        cond, ctx = self.observe(points, state)
+        self._check(points, state, labels=labels)
+        cond, ctx = self.observe(points, state, labels)
         x = self.head.sample(cond, generator)
         return self.from_x(x, ctx)
 
@@ -94,12 +108,15 @@ class DiffusionPolicy(nn.Module):
     def _encoder_from_outputs(self, out):
         return out
 
-    def encode(self, points: torch.Tensor):
-        """self.encoder(points), through the planning trace when there is one for this input."""
+    def encode(self, points: torch.Tensor, reference: torch.Tensor | None = None):
+        """self.encoder(points[, reference]), through the planning trace when there is one for this
+        input. reference: the workcell frame's (B, 3) vector, for encoders that take one."""
+        if not getattr(self.encoder, "needs_reference", False):
+            reference = None
         traced = self.__dict__.get("_traced_encoder")
         if traced is not None and points.shape[:2] == traced[0] and not torch.is_grad_enabled():
-            return self._encoder_from_outputs(traced[1](points))
-        return self.encoder(points)
+            return self._encoder_from_outputs(traced[1](points) if reference is None else traced[1](points, reference))
+        return self.encoder(points) if reference is None else self.encoder(points, reference=reference)
 
     def trace_for_planning(self, num_points: int) -> bool:
         """Trace the encoder (batch 1, num_points) and the U-Net step for planning: at batch 1 on a
@@ -114,19 +131,26 @@ class DiffusionPolicy(nn.Module):
                 super().__init__()
                 self.encoder = model.encoder
 
-            def forward(self, points):
-                return model._encoder_outputs(self.encoder(points))
+            def forward(self, points, *reference):
+                return model._encoder_outputs(self.encoder(points, reference=reference[0]) if reference
+                                              else self.encoder(points))
 
         dev = next(self.parameters()).device
-        probe = torch.randn(1, num_points, 3, generator=torch.Generator().manual_seed(0)).to(dev)
+        uses_reference = bool(getattr(self.encoder, "needs_reference", False))
+
+        def probe_inputs(seed: int) -> tuple:
+            g = torch.Generator().manual_seed(seed)
+            pts = torch.randn(1, num_points, 3, generator=g).to(dev)
+            return (pts, torch.randn(1, 3, generator=g).to(dev)) if uses_reference else (pts,)
+
         ok = False
         with torch.no_grad():
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    traced = torch.jit.freeze(torch.jit.trace(_Enc().eval(), (probe,)))
-                again = torch.randn(1, num_points, 3, generator=torch.Generator().manual_seed(1)).to(dev)
-                want, got = _Enc()(again), traced(again)
+                    traced = torch.jit.freeze(torch.jit.trace(_Enc().eval(), probe_inputs(0)))
+                again = probe_inputs(1)
+                want, got = _Enc()(*again), traced(*again)
                 want = want if isinstance(want, tuple) else (want,)
                 got = got if isinstance(got, tuple) else (got,)
                 ok = all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(want, got))

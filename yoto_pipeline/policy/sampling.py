@@ -50,18 +50,26 @@ def farthest_point_indices_np(points: np.ndarray, count: int) -> np.ndarray:
     return chosen
 
 
-def subsample(points: np.ndarray, count: int, chunk: int = 512) -> np.ndarray:
-    """(E, P, 3) or (P, 3) numpy clouds -> the same with `count` farthest-point-sampled points."""
+def subsample(points: np.ndarray, count: int, chunk: int = 512, labels: np.ndarray | None = None):
+    """(E, P, 3) or (P, 3) numpy clouds -> the same with `count` farthest-point-sampled points; with
+    labels ((E, P) or (P,), one per point) returns (points, labels) sampled alike."""
     arr = np.asarray(points, dtype=np.float32)
+    lab = None if labels is None else np.asarray(labels)
+    if lab is not None and lab.shape != arr.shape[:-1]:
+        raise ValueError(f"labels must be one per point {arr.shape[:-1]}, got {lab.shape}")
     single = arr.ndim == 2
     if single:
-        return arr[farthest_point_indices_np(arr, count)] if arr.shape[0] != count else arr.copy()
+        idx = farthest_point_indices_np(arr, count) if arr.shape[0] != count else np.arange(count)
+        return arr[idx] if lab is None else (arr[idx], lab[idx])
     if arr.shape[1] == count:
         out = arr.copy()
-    else:
-        out = np.empty((arr.shape[0], count, 3), dtype=np.float32)
-        for s in range(0, arr.shape[0], chunk):
-            block = torch.from_numpy(arr[s:s + chunk])
-            idx = farthest_point_indices(block, count)
-            out[s:s + chunk] = torch.gather(block, 1, idx[..., None].expand(-1, -1, 3)).numpy()
-    return out
+        return out if lab is None else (out, lab.copy())
+    out = np.empty((arr.shape[0], count, 3), dtype=np.float32)
+    out_lab = None if lab is None else np.empty((arr.shape[0], count), dtype=lab.dtype)
+    for s in range(0, arr.shape[0], chunk):
+        block = torch.from_numpy(arr[s:s + chunk])
+        idx = farthest_point_indices(block, count)
+        out[s:s + chunk] = torch.gather(block, 1, idx[..., None].expand(-1, -1, 3)).numpy()
+        if out_lab is not None:
+            out_lab[s:s + chunk] = np.take_along_axis(lab[s:s + chunk], idx.numpy(), axis=1)
+    return out if lab is None else (out, out_lab)

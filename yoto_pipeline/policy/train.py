@@ -68,6 +68,7 @@ class TrainingData:
     layout: ActionLayout
     dataset: PolicyDataset
     points: torch.Tensor   # (N, P, 3)
+    labels: torch.Tensor   # (N, P) object index of each point, -1 none
     state: torch.Tensor    # (N, 26)
     feats: torch.Tensor    # (N, S, G, 10)
     episodes: np.ndarray   # store episode ids
@@ -120,7 +121,10 @@ def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyC
     dataset = PolicyDataset(store, layout, config.observation, config.num_points, episodes)
     full = dataset.all()
     feats = torch.from_numpy(actions_to_features(full["action"].numpy()))
-    return TrainingData(store, layout, dataset, full["points"], full["state"], feats, episodes)
+    if config.action_anchor == "object" and info.action_anchor is None:
+        raise PolicyError(f"{store.path}: {config.method} anchors its actions on objects, but the store has no "
+                          f"attrs['action_anchor'] (written before it existed): rebuild the augmented_dataset")
+    return TrainingData(store, layout, dataset, full["points"], full["labels"], full["state"], feats, episodes)
 
 
 def _device(config: PolicyConfig) -> torch.device:
@@ -166,9 +170,12 @@ def build_policy(config: PolicyConfig, layout: ActionLayout, data: TrainingData 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed_int(task, "train", config.method, config.seed, "init"))
         model = make_policy(config, layout)
+    if data is not None and config.action_anchor == "object":
+        model.set_anchors(layout.step_anchors(data.store.info.action_anchor))
     model.to(device)
     if data is not None:
-        model.fit_normalizer(data.points.to(device), data.state.to(device), data.feats.to(device))
+        model.fit_normalizer(data.points.to(device), data.state.to(device), data.feats.to(device),
+                             data.labels.to(device))
     return model
 
 
@@ -240,6 +247,7 @@ def train(dataset_dir: str | os.PathLike, task_spec: TaskSpec | LoadedTask, meth
             resumed = list(previous.get("resumed_from", [])) + [start]
             log.info("%s: resuming %s at step %d of %d", out, config.method, start, total)
         points, state, feats = data.points.to(device), data.state.to(device), data.feats.to(device)
+        labels = data.labels.to(device)
         stop = total if step_budget is None else min(total, start + step_budget)
         every = progress_every or max(1, total // 50)
         base = (spec.name, "train", config.method, config.seed)
@@ -273,7 +281,7 @@ def train(dataset_dir: str | os.PathLike, task_spec: TaskSpec | LoadedTask, meth
                 perm_epoch = epoch
             idx = torch.from_numpy(perm[within * o.batch_size:(within + 1) * o.batch_size]).to(device)
             gen = torch.Generator().manual_seed(seed_int(*base, "step", step))
-            loss = model.compute_loss(points[idx], state[idx], feats[idx], gen)
+            loss = model.compute_loss(points[idx], state[idx], feats[idx], gen, labels[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if o.grad_clip > 0:

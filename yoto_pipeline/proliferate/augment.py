@@ -524,14 +524,16 @@ def _load(item) -> tuple[RolloutResult, RolloutArrays | None, Path | None]:
     return RolloutResult.load(folder), None, folder
 
 
-def store_attrs(task: LoadedTask, K: int, mask, num_points: int, augmented: bool, multiplier: int) -> dict:
+def store_attrs(task: LoadedTask, K: int, mask, num_points: int, augmented: bool, multiplier: int,
+                action_anchor: np.ndarray) -> dict:
     spec = task.spec
     return {"schema": layout.SCHEMA, "task": spec.name, "synchronous": bool(spec.synchronous),
             "objects": [o.name for o in spec.objects],
             "instances": {o.name: [i.category for i in o.instances] for o in spec.objects},
             "motion_mask": [list(map(int, m)) for m in mask], "keyframe_count": int(K), "num_points": int(num_points),
             "dense_horizon": layout.DENSE_HORIZON, "augmented": bool(augmented),
-            "multiplier": int(multiplier if augmented else 0), "spec_hash": task.spec_hash}
+            "multiplier": int(multiplier if augmented else 0), "spec_hash": task.spec_hash,
+            "action_anchor": np.asarray(action_anchor, np.int64).tolist()}
 
 
 def build_datasets(task: LoadedTask, rollouts, profile: str | TrainingProfile, out_dir: str | Path) -> DatasetSummary:
@@ -571,6 +573,14 @@ def build_datasets(task: LoadedTask, rollouts, profile: str | TrainingProfile, o
     preps = []
     for i, (r, _, folder) in enumerate(used):
         preps.append(prepare(i, r, rollout_arrays(r, folder), P, n))
+    # the object each action moves with comes from the injected motion, the same in every rollout
+    anchor = preps[0].arrays.action_anchor
+    for p in preps[1:]:
+        if not np.array_equal(p.arrays.action_anchor, anchor):
+            raise ProliferationError(f"rollout {p.result.partition} ties its actions to other objects "
+                                     f"({p.arrays.action_anchor.tolist()} vs {anchor.tolist()}); they come from "
+                                     f"different injected motions", task=spec.name, partition=p.result.partition,
+                                     reason="inconsistent_rollouts")
     t_prep, c_prep = time.perf_counter(), time.process_time()
 
     # per rollout: the displacement box, limited by the arms' reach
@@ -601,14 +611,14 @@ def build_datasets(task: LoadedTask, rollouts, profile: str | TrainingProfile, o
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with DatasetWriter(out / layout.PLAIN_STORE, n_episodes=len(preps), keyframes=K, num_points=P, n_objects=n,
-                       attrs=store_attrs(task, K, mask, P, False, 0)) as w:
+                       attrs=store_attrs(task, K, mask, P, False, 0, anchor)) as w:
         for p in preps:
             w.add(episodes(p, np.zeros((1, n, 3))))
     plain = w.info
     t_plain, c_plain = time.perf_counter(), time.process_time()
     if multiplier > 0:
         with DatasetWriter(out / layout.AUGMENTED_STORE, n_episodes=len(preps) * multiplier, keyframes=K,
-                           num_points=P, n_objects=n, attrs=store_attrs(task, K, mask, P, True, multiplier)) as w:
+                           num_points=P, n_objects=n, attrs=store_attrs(task, K, mask, P, True, multiplier, anchor)) as w:
             for p, params in zip(preps, draws):
                 w.add(episodes(p, params))
         augmented = w.info

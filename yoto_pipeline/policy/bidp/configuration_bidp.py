@@ -34,8 +34,11 @@ def optim_from_profile(profile_name: str, profile: TrainingProfile) -> OptimConf
 def bidp_config(profile_name: str, profile: TrainingProfile, seed: int = 0, *, method: str = "bidp",
                 observation: str = "object", actions: str = "keyframes", arrangement: str = "reorganized",
                 augmented: bool = True) -> PolicyConfig:
+    # object anchors need the labelled object cloud and keyframe actions (a dense step changes object)
+    anchor = "object" if observation == "object" and actions == "keyframes" else "cloud"
     return PolicyConfig(method=method, family="bidp", observation=observation, actions=actions,
                         arrangement=arrangement, augmented=augmented, num_points=profile.num_points,
+                        action_anchor=anchor,
                         encoder=presets.vn_encoder(profile_name), unet=presets.unet(profile_name),
                         optim=optim_from_profile(profile_name, profile), seed=seed, profile=profile_name,
                         threads=presets.threads(profile_name))

@@ -2,13 +2,23 @@
 keypose of the task from the first observation (object-only cloud + proprioception).
 
 Equivariance by canonicalization: the SIM(3) encoder gives the cloud's centroid c, RMS radius s and
-an equivariant rotation R (by default the gravity frame: the cloud's principal horizontal axis,
-signed by its third moment, and the table normal; see SIM3Encoder, which also says why a frame
-from a randomly initialized VN network failed). Every vector the network sees or returns is expressed in that
+an equivariant rotation R (by default the workcell frame: the horizontal direction from the right
+arm's TCP to the left arm's, read off the proprioception, and the table normal; see SIM3Encoder for
+why neither the cloud's own principal axis nor a frame from a randomly initialized VN network is
+stable enough). Every vector the network sees or returns is expressed in that
 frame -- R^T (p - c) / s for positions, R^T v for the rotation columns of actions and
 proprioception -- so the U-Net works on invariant numbers, and mapping its output back with R, s,
 c makes the predicted keyposes transform exactly as the cloud does (positions lam Q p + t,
 rotations Q R).
+
+Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
+from the centroid of the points of the object it moves with (the store's action_anchor; the cloud
+centroid where it moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is as
+equivariant as c, so nothing above changes; what changes is what the network must learn. On
+pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
+over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
+independently, so where the item lies relative to the whole cloud is something the network would
+otherwise have to read, to the millimetre, off a pooled feature.
 
 Normalization happens in the frame too: per predicted step and component, the frame-expressed
 vectors are standardized, (v - mu) / (3 sigma). Constants in the frame are invariant, so this keeps
@@ -60,8 +70,41 @@ class BiDPPolicy(DiffusionPolicy):
         self.register_buffer("state_std", torch.ones(2, 9))
         self.register_buffer("opening_mean", torch.zeros(2))
         self.register_buffer("opening_std", torch.ones(2))
+        # per predicted step and group, the object index its position is measured from (-1 the cloud
+        # centroid); set from the store before the normalizer fit (set_anchors), saved with the weights
+        self.register_buffer("step_anchor", torch.full((S, G), -1, dtype=torch.long))
+        self.needs_labels = config.action_anchor == "object"
+
+    def set_anchors(self, step_anchor) -> None:
+        """(S, G) object index per predicted step (ActionLayout.step_anchors of the store's anchors)."""
+        a = torch.as_tensor(step_anchor, dtype=torch.long)
+        if a.shape != self.step_anchor.shape:
+            raise ValueError(f"step anchors must be {tuple(self.step_anchor.shape)}, got {tuple(a.shape)}")
+        self.step_anchor.copy_(a)
+
+    def _centres(self, points: torch.Tensor, labels: torch.Tensor | None, center: torch.Tensor) -> torch.Tensor:
+        """(B, S, G, 3) the point each predicted position is measured from: the centroid of its anchor
+        object's points, or the cloud centroid (anchor -1, no labels, or an object with no point)."""
+        B = points.shape[0]
+        S, G = self.step_anchor.shape
+        out = center[:, None, None, :].expand(B, S, G, 3)
+        if not self.needs_labels or labels is None or int(self.step_anchor.max()) < 0:
+            return out
+        n_obj = int(self.step_anchor.max()) + 1
+        onehot = (labels[..., None] == torch.arange(n_obj, device=labels.device)).to(points.dtype)  # (B, N, O)
+        count = onehot.sum(dim=1)                                                                  # (B, O)
+        obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1.0)[..., None]
+        obj_c = torch.where(count[..., None] > 0, obj_c, center[:, None, :])
+        obj_c = torch.cat([center[:, None, :], obj_c], dim=1)                                     # index 0 = cloud
+        idx = (self.step_anchor + 1).reshape(-1)
+        return obj_c[:, idx].reshape(B, S, G, 3)
 
     # ------------------------------------------------------------------ frames
+    @staticmethod
+    def _reference(state: torch.Tensor) -> torch.Tensor:
+        """(B, 26) proprioception -> (B, 3) the left TCP minus the right one (the workcell frame's d)."""
+        return state[:, 0:3] - state[:, ARM_STATE:ARM_STATE + 3]
+
     @staticmethod
     def _into(frame: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """R^T v for vectors v (B, ..., 3)."""
@@ -74,10 +117,10 @@ class BiDPPolicy(DiffusionPolicy):
         flat = v.reshape(v.shape[0], -1, 3)
         return torch.einsum("bij,bnj->bni", frame, flat).reshape(v.shape)
 
-    def _frame_actions(self, feats: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
-        """(B, S, G, 10) world features -> (B, S, G, 9) [pos, col1, col2] in the frame (pos / s)."""
+    def _frame_actions(self, feats: torch.Tensor, code: EquivariantCode, centres: torch.Tensor) -> torch.Tensor:
+        """(B, S, G, 10) world features -> (B, S, G, 9) [pos, col1, col2] in the frame ((pos - anchor) / s)."""
         B, S, G, _ = feats.shape
-        pos = (feats[..., 0:3] - code.center[:, None, None]) / code.scale[:, None, None, None]
+        pos = (feats[..., 0:3] - centres) / code.scale[:, None, None, None]
         vecs = torch.stack([pos, feats[..., 3:6], feats[..., 6:9]], dim=-2)     # (B, S, G, 3, 3)
         return self._into(code.frame, vecs).reshape(B, S, G, 9)
 
@@ -112,37 +155,43 @@ class BiDPPolicy(DiffusionPolicy):
         return EquivariantCode(*out)
 
     # ------------------------------------------------------------------ DiffusionPolicy
-    def observe(self, points: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, EquivariantCode]:
-        code = self.encode(points)
+    def observe(self, points: torch.Tensor, state: torch.Tensor,
+                labels: torch.Tensor | None = None) -> tuple[torch.Tensor, tuple[EquivariantCode, torch.Tensor]]:
+        code = self.encode(points, self._reference(state))
         cond = torch.cat([self.feature_norm(code.invariant),
                           self.state_encoder(self._state_invariant(state, code))], dim=-1)
-        return cond, code
+        return cond, (code, self._centres(points, labels, code.center))
 
-    def to_x(self, feats: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+    def to_x(self, feats: torch.Tensor, ctx: tuple[EquivariantCode, torch.Tensor]) -> torch.Tensor:
+        code, centres = ctx
         B, S, G, _ = feats.shape
-        v = self._frame_actions(feats, code)
+        v = self._frame_actions(feats, code, centres)
         if self.training and self.track_stats:
             self._track(self.act_mean, self.act_std, v.detach())
         v = (v - self.act_mean) / (SPREAD * self.act_std)
         grip = 2.0 * feats[..., 9:10] - 1.0
         return torch.cat([v, grip], dim=-1).reshape(B, S, G * 10)
 
-    def from_x(self, x: torch.Tensor, code: EquivariantCode) -> torch.Tensor:
+    def from_x(self, x: torch.Tensor, ctx: tuple[EquivariantCode, torch.Tensor]) -> torch.Tensor:
+        code, centres = ctx
         B, S = x.shape[:2]
         G = self.groups
         x = x.reshape(B, S, G, 10)
         v = x[..., :9] * (SPREAD * self.act_std) + self.act_mean
         vecs = self._out(code.frame, v.reshape(B, S, G, 3, 3))
-        pos = vecs[..., 0, :] * code.scale[:, None, None, None] + code.center[:, None, None]
+        pos = vecs[..., 0, :] * code.scale[:, None, None, None] + centres
         grip = (x[..., 9:10] + 1.0) / 2.0
         return torch.cat([pos, vecs[..., 1, :], vecs[..., 2, :], grip], dim=-1)
 
-    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor) -> None:
+    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
+             labels: torch.Tensor | None) -> None:
         acts, sts = [], []
         for i in range(0, points.shape[0], FIT_CHUNK):
-            center, scale, frame = self.encoder.pose(points[i:i + FIT_CHUNK])
+            pts = points[i:i + FIT_CHUNK]
+            center, scale, frame = self.encoder.pose(pts, reference=self._reference(state[i:i + FIT_CHUNK]))
             code = EquivariantCode(center, scale, frame, None, None)  # type: ignore[arg-type]
-            acts.append(self._frame_actions(feats[i:i + FIT_CHUNK], code))
+            centres = self._centres(pts, None if labels is None else labels[i:i + FIT_CHUNK], center)
+            acts.append(self._frame_actions(feats[i:i + FIT_CHUNK], code, centres))
             sts.append(self._frame_state(state[i:i + FIT_CHUNK], code))
         a, s = torch.cat(acts), torch.cat(sts)
         one = a.shape[0] < 2

@@ -17,6 +17,19 @@ initialized VN network ("frozen") is equivariant but not stable: on pull_drawer'
 planned 0.3 m off on training episodes. The default "gravity" frame is [u, up x u, up], u the
 principal horizontal axis of the cloud, its sign set by the third moment along it (along the
 minor axis when that one is clearly larger): on the same dataset it follows the objects' yaw.
+
+The gravity frame is not stable enough where it matters most, though. On pull_drawer's cpu dataset
+(24 rollouts x 25) its third moment flipped the frame by 180 deg in 34 of 600 episodes (6 of 24
+rollouts), and on uncover_lid's near-square lid the principal axis itself wandered +-70 deg, so the
+keyposes seen in the frame varied by 105 and 174 mm per step (std over episodes) where the world
+frame leaves 25 and 42 mm: the network had to undo the frame's noise before it could learn the task.
+The "workcell" frame therefore takes its rotation from the robots, which are part of the observation:
+[d x up, d, up] with d the horizontal direction from the right arm's TCP to the left arm's in the
+proprioception. The policy stays SIM(3)-equivariant under any similarity transform of the whole
+observation (cloud, TCPs and up together), the symmetry of a workcell moved as one; what it gives
+up is invariance to turning the objects alone, which the fixed arms break anyway (turned by 180 deg,
+a box's left flap belongs to the right arm), and which the geometric augmentation teaches over the
+yaw range that exists. BiDP and EquiBot use it by default (their configurations' encoder.frame).
 """
 from __future__ import annotations
 
@@ -116,21 +129,36 @@ def gravity_frame(x: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
     return torch.stack([u * sign, v * sign, up], dim=-1)
 
 
+def workcell_frame(reference: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+    """(B, 3) reference vectors (the right-to-left TCP direction), (B, 3) up -> (B, 3, 3) frames with
+    columns [d x up, d, up], d the reference's unit horizontal part. Equivariant: rotating reference
+    and up by Q rotates the frame by Q."""
+    up = up / up.norm(dim=-1, keepdim=True)
+    d = reference - (reference * up).sum(-1, keepdim=True) * up
+    d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    return torch.stack([torch.cross(d, up, dim=-1), d, up], dim=-1)
+
+
+FRAMES = ("workcell", "gravity", "frozen", "learned")
+
+
 class SIM3Encoder(nn.Module):
     """Centroid/scale canonicalization + VN PointNet + equivariant frame.
 
-    frame "gravity" (default): gravity_frame of the canonical cloud about the up vector (a buffer,
-    the world's z; forward(points, up) takes another, e.g. to check full SO(3) equivariance).
+    frame "workcell" (default): workcell_frame of the reference that forward(points, up, reference)
+    is given (the policy passes the arms' TCP baseline from the proprioception).
+    frame "gravity": gravity_frame of the canonical cloud about the up vector (a buffer, the world's
+    z; forward(points, up) takes another, e.g. to check full SO(3) equivariance).
     frame "frozen": the frame comes from a small VN PointNet of its own that keeps its seeded initial
     weights -- equivariant and fixed, but not stable (module docstring). frame "learned": the frame
     head reads the trained features (targets then drift with it; the policy tracks running
     statistics). Actions and proprioception are expressed in the frame, so it must not move while
     the policy learns: gravity and frozen frames do not."""
 
-    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, frame: str = "gravity", frame_hidden: int = 16):
+    def __init__(self, hidden: int, layers: int = 4, knn: int = 0, frame: str = "workcell", frame_hidden: int = 16):
         super().__init__()
-        if frame not in ("gravity", "frozen", "learned"):
-            raise ValueError(f"frame must be 'gravity', 'frozen' or 'learned', got {frame!r}")
+        if frame not in FRAMES:
+            raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
         self.hidden = hidden
         self.frame_mode = frame
         self.backbone = VNPointNet(hidden, layers, knn)
@@ -148,11 +176,21 @@ class SIM3Encoder(nn.Module):
     def invariant_dim(self) -> int:
         return 3 * self.hidden
 
-    def _frame(self, x: torch.Tensor, z: torch.Tensor | None, up: torch.Tensor | None = None) -> torch.Tensor:
-        if self.frame_mode == "gravity":
+    @property
+    def needs_reference(self) -> bool:
+        return self.frame_mode == "workcell"
+
+    def _frame(self, x: torch.Tensor, z: torch.Tensor | None, up: torch.Tensor | None = None,
+               reference: torch.Tensor | None = None) -> torch.Tensor:
+        if self.frame_mode in ("gravity", "workcell"):
             with torch.no_grad():
                 up = self.up.to(x.dtype) if up is None else up.to(x.dtype)
-                return gravity_frame(x, up.expand(x.shape[0], 3) if up.dim() == 1 else up)
+                up = up.expand(x.shape[0], 3) if up.dim() == 1 else up
+                if self.frame_mode == "gravity":
+                    return gravity_frame(x, up)
+                if reference is None:
+                    raise ValueError("the workcell frame needs a reference vector (the arms' TCP baseline)")
+                return workcell_frame(reference.to(x.dtype), up)
         if self.frame_net is not None:
             with torch.no_grad():
                 f = self.frame_head(self.frame_net(x))                       # (B, 3, 2)
@@ -160,18 +198,20 @@ class SIM3Encoder(nn.Module):
             f = self.frame_head(self.backbone(x) if z is None else z)
         return gram_schmidt(f[..., 0], f[..., 1])                            # (B, 3, 3)
 
-    def pose(self, points: torch.Tensor, up: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(center, scale, frame) alone; with a gravity or frozen frame this skips the backbone
+    def pose(self, points: torch.Tensor, up: torch.Tensor | None = None,
+             reference: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(center, scale, frame) alone; with any frame but a learned one this skips the backbone
         (normalizer fit)."""
         x, center, scale = canonicalize(points)
         if self.frame_mode == "learned":
             return center, scale, self._frame(x, self.backbone(x))
-        return center, scale, self._frame(x, None, up)
+        return center, scale, self._frame(x, None, up, reference)
 
-    def forward(self, points: torch.Tensor, up: torch.Tensor | None = None) -> EquivariantCode:
+    def forward(self, points: torch.Tensor, up: torch.Tensor | None = None,
+                reference: torch.Tensor | None = None) -> EquivariantCode:
         x, center, scale = canonicalize(points)
         z = self.backbone(x)                                                 # (B, 3, C)
-        frame = self._frame(x, z, up)
+        frame = self._frame(x, z, up, reference)
         inv = torch.einsum("bij,bic->bjc", frame, z).reshape(z.shape[0], -1)
         return EquivariantCode(center, scale, frame, z, inv)
 

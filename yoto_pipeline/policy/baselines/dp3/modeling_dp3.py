@@ -45,7 +45,8 @@ class DP3Policy(DiffusionPolicy):
         self.register_buffer("state_lo", -torch.ones(26))
         self.register_buffer("state_hi", torch.ones(26))
 
-    def observe(self, points: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, None]:
+    def observe(self, points: torch.Tensor, state: torch.Tensor,
+                labels: torch.Tensor | None = None) -> tuple[torch.Tensor, None]:
         s = 2 * (state - self.state_lo) / (self.state_hi - self.state_lo) - 1
         return torch.cat([self.encode(points), self.state_encoder(s)], dim=-1), None
 
@@ -60,7 +61,7 @@ class DP3Policy(DiffusionPolicy):
         body = (x[..., :9] + 1) / 2 * (self.act_hi - self.act_lo) + self.act_lo
         return torch.cat([body, (x[..., 9:10] + 1) / 2], dim=-1)
 
-    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor) -> None:
+    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor, labels=None) -> None:
         lo, hi = _limits(feats[..., :9], (0,), ACTION_MIN_HALF)
         self.act_lo.copy_(lo)
         self.act_hi.copy_(hi)
