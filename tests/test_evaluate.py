@@ -111,6 +111,8 @@ def _report(task="pull_drawer") -> EvalReport:
         "bidp": _method("bidp", [6, 6, 5, 3], [6, 2], scale=100),
         "bidp_table3_id4": _method("bidp_table3_id4", [6, 2, 1, 0], arrangement="paired", augmented=False, scale=0),
         "bidp@x5": _method("bidp@x5", [3, 6, 2, 0], scale=5),
+        # a scale-study method (policy.factory: bidp_x0 trains on the plain store)
+        "bidp_x0": _method("bidp_x0", [6, 6, 6, 0], augmented=False, scale=0),
     }
     return EvalReport(task=task, profile="quick", seed=0, substeps=SUBS, substep_arms=ARMS, methods=methods)
 
@@ -127,6 +129,8 @@ def test_report_tables_markdown_html_and_roundtrip(tmp_path):
     assert "Table III" in md and "| 4 | ✓ | ✓ | ✗ | ✗ | 1/4 (25.0%) | 2.25 |" in md
     assert "| 7 | ✓ | ✓ | ✓ | ✓ | 2/4 (50.0%) | 5.00 |" in md
     assert "Fig. 6" in md and "| x5 | 1/4 (25.0%) | 2.75 |" in md and "| x100 | 2/4 (50.0%) | 5.00 |" in md
+    assert "| not expanded | 3/4 (75.0%) | 4.50 |" in md and "| BiDP (Ours) @x0 |" in md
+    assert "| 5 |" not in md            # a scale-study checkpoint is no Table III row
     assert "| BiDP (Ours) | id | collision | 1 |" in md
     html = (tmp_path / "eval_report.html").read_text()
     assert html.count("data:image/png;base64,") == len(rep.figures) == 3

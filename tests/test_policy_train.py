@@ -207,3 +207,41 @@ def test_profiles_come_from_the_task_spec(drawer):
 def test_store_of_another_task_is_rejected(lid, drawer_data, tmp_path):
     with pytest.raises(PolicyError, match="not 'uncover_lid'"):
         train(drawer_data, lid, _tiny("bidp"), "quick", tmp_path / "x")
+
+
+def test_scale_study_methods_select_transforms_per_rollout(drawer, tmp_path):
+    """<method>_x<N> (Fig. 6): the first N transforms of every rollout of the augmented store; _x0 the plain
+    store; more transforms than the store holds is a clear error."""
+    folder = write_dataset_dir(tmp_path / "d", ToyTask.from_spec(drawer.spec), rollouts=3, multiplier=4,
+                               num_points=48, dense_horizon=16)
+    full = prepare_data(folder, drawer.spec, _tiny("bidp", exclude_held_out=False))
+    x2 = prepare_data(folder, drawer.spec, _tiny("bidp_x2", exclude_held_out=False))
+    x0 = prepare_data(folder, drawer.spec, _tiny("bidp_x0", exclude_held_out=False))
+    src = full.store.array("meta/source_rollout")
+    assert len(full) == 3 * 5 and len(x2) == 3 * 2 and len(x0) == 3
+    assert sorted(np.bincount(src[x2.episodes]).tolist()) == [2, 2, 2]
+    # within each rollout the first transforms by store order
+    for r in range(3):
+        np.testing.assert_array_equal(x2.episodes[src[x2.episodes] == r], np.flatnonzero(src == r)[:2])
+    assert x0.store.path.name == PLAIN_STORE and not x0.store.info.augmented
+    assert _tiny("bidp_x2").method == "bidp_x2" and _tiny("bidp_x2").transforms_per_rollout == 2
+    with pytest.raises(PolicyError, match="x4"):
+        prepare_data(folder, drawer.spec, _tiny("bidp_x7"))
+    with pytest.raises(PolicyError, match="plain store"):
+        _tiny("bidp_table3_id5_x5")
+    with pytest.raises(PolicyError, match="unknown method"):
+        _tiny("nope_x5")
+
+
+def test_checkpoints_from_before_object_anchors_still_load(drawer, drawer_data):
+    cfg = _tiny("bidp", action_anchor="cloud")
+    data = prepare_data(drawer_data, drawer.spec, cfg)
+    model = build_policy(cfg, data.layout, data, drawer.spec.name)
+    old = {k: v for k, v in model.state_dict().items() if k != "step_anchor"}
+    fresh = build_policy(cfg, data.layout, None, drawer.spec.name)
+    fresh.load_state_dict(old)
+    assert (fresh.step_anchor == -1).all()
+    anchored = build_policy(_tiny("bidp"), data.layout, None, drawer.spec.name)
+    with pytest.raises(RuntimeError, match="step_anchor"):
+        anchored.load_state_dict({k: v for k, v in build_policy(_tiny("bidp"), data.layout, data, drawer.spec.name)
+                                  .state_dict().items() if k != "step_anchor"})

@@ -12,7 +12,8 @@ runs the protocol's trials (protocol.py) for each with run_trial (trial.py), and
                        simulated second played at 4x)
 
 The checkpoint key names the row: a method ("bidp", "dp3", "equibot", "bidp_table3_id4") or, for
-Fig. 6's scale study, "<method>@x<multiplier>" ("bidp@x5"); a checkpoint's scale is taken from
+Fig. 6's scale study, "<method>_x<multiplier>" ("bidp_x5", a method trained on that many transforms
+per rollout) or "<method>@x<multiplier>"; a checkpoint's scale is taken from
 `scales`, else such a key, else the multiplier attribute of the store it was trained on when that
 store is still on disk (0 for a config that trains on the plain store).
 
@@ -41,7 +42,7 @@ log = logging.getLogger("yoto_pipeline.evaluate")
 MD_FILE, HTML_FILE = "eval_report.md", "eval_report.html"
 SUMMARY_MD, SUMMARY_HTML = "eval_summary.md", "eval_summary.html"
 VIDEO_DIR = "videos"
-SCALE_KEY = re.compile(r"@x(\d+)$")
+SCALE_KEY = re.compile(r"(?:@|_)x(\d+)$")
 
 
 def _injected(task: LoadedTask, injected):

@@ -10,6 +10,7 @@ and HTML):
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from .report import EvalReport, MethodEval, SplitEval, SummaryReport
@@ -27,8 +28,19 @@ class Table:
     rows: list[list[str]]
 
 
+# a scale-study key or method name: "bidp_x5" (policy.factory.SCALED_METHOD) or "bidp@x5"
+_SCALED = re.compile(r"^(?P<base>.+?)(?:@|_)(?P<scale>x\d+)$")
+
+
+def base_method(name: str) -> str:
+    """'bidp_x5' / 'bidp@x5' -> 'bidp'; other names unchanged."""
+    m = _SCALED.match(name)
+    return m.group("base") if m else name
+
+
 def display_name(key: str, m: MethodEval | None = None) -> str:
-    base, _, scale = key.partition("@")
+    found = _SCALED.match(key)
+    base, scale = (found.group("base"), found.group("scale")) if found else (key, "")
     if base.startswith("bidp_table3_id"):
         return f"Table III id-{base.rsplit('id', 1)[1]}" + (f" @{scale}" if scale else "")
     return DISPLAY.get(base, base) + (f" @{scale}" if scale else "")
@@ -95,7 +107,7 @@ def ablation_table(report: EvalReport) -> Table | None:
     found: dict[int, tuple[str, MethodEval]] = {}
     for key, m in report.methods.items():
         row = table3_row(m)
-        if row is not None and "@" not in key and row not in found:
+        if row is not None and not _SCALED.match(key) and row not in found:
             found[row] = (key, m)
     if not any(r != 7 for r in found):
         return None   # BiDP alone is no ablation study
@@ -123,7 +135,7 @@ def scaling_points(report: EvalReport) -> dict[str, list[tuple[int, SplitEval]]]
         s = m.splits.get("id")
         if m.scale is None or s is None:
             continue
-        groups.setdefault(m.method, {}).setdefault(int(m.scale), s)
+        groups.setdefault(base_method(m.method), {}).setdefault(int(m.scale), s)
     return {meth: sorted(pts.items()) for meth, pts in groups.items() if len(pts) >= 2}
 
 

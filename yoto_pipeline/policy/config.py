@@ -79,6 +79,9 @@ class PolicyConfig(Strict):
     augmented: bool
     num_points: PositiveInt
     exclude_held_out: bool = True                 # spec objects' held_out categories never train
+    # train on the first N geometric transforms of each rollout of the augmented store only (the
+    # scale study of the paper's Fig. 6; methods named <method>_x<N>); None = every transform
+    transforms_per_rollout: PositiveInt | None = None
     # where a predicted position is measured from (BiDP family): "cloud", the centroid of the whole
     # cloud (the paper's canonicalization); "object", the centroid of the points of the object the
     # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
@@ -97,6 +100,8 @@ class PolicyConfig(Strict):
         if self.actions == "dense" and self.arrangement == "reorganized":
             raise ValueError("arrangement 'reorganized' needs actions 'keyframes': the motion mask orders "
                              "keyposes; the dense trajectory exists only paired")
+        if self.transforms_per_rollout is not None and not self.augmented:
+            raise ValueError("transforms_per_rollout selects transforms of the augmented store; augmented is False")
         if self.action_anchor == "object" and (self.observation != "object" or self.family == "dp3"):
             raise ValueError("action_anchor 'object' needs the labelled object cloud (observation 'object') "
                              "and an equivariant policy (family bidp or equibot)")

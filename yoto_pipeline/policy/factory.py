@@ -1,6 +1,7 @@
 """Config -> network, and the method registry (names a task spec's training.methods may list)."""
 from __future__ import annotations
 
+import re
 from typing import Callable
 
 from ..spec.models import TrainingProfile
@@ -27,12 +28,34 @@ METHODS: dict[str, ConfigBuilder] = {
 }
 
 
+# "<method>_x<N>": the method trained on the first N geometric transforms of every rollout (the paper's
+# Fig. 6 scale study); N = 0 is the plain, untransformed store
+SCALED_METHOD = re.compile(r"^(?P<base>[a-z][a-z0-9_]*?)_x(?P<n>\d+)$")
+
+
+def split_scale(method: str) -> tuple[str, int | None]:
+    """'bidp_x5' -> ('bidp', 5); a name without a scale suffix -> (name, None)."""
+    m = SCALED_METHOD.match(method)
+    if m and m.group("base") in METHODS:
+        return m.group("base"), int(m.group("n"))
+    return method, None
+
+
 def method_config(method: str, profile_name: str, profile: TrainingProfile, seed: int = 0) -> PolicyConfig:
+    base, scale = split_scale(method)
     try:
-        builder = METHODS[method]
+        builder = METHODS[base]
     except KeyError:
-        raise PolicyError(f"unknown method {method!r}; known: {sorted(METHODS)}") from None
-    return builder(profile_name, profile, seed)
+        raise PolicyError(f"unknown method {method!r}; known: {sorted(METHODS)}, each also as <method>_x<N> "
+                          f"(trained on N transforms per rollout)") from None
+    config = builder(profile_name, profile, seed)
+    if scale is None:
+        return config
+    if not config.augmented:
+        raise PolicyError(f"method {method!r}: {base} trains on the plain store, so it has no augmentation scale")
+    if scale == 0:
+        return config.with_updates(method=method, augmented=False)
+    return config.with_updates(method=method, transforms_per_rollout=scale)
 
 
 def make_policy(config: PolicyConfig, layout: ActionLayout) -> DiffusionPolicy:

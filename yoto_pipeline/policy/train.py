@@ -117,6 +117,16 @@ def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyC
         episodes = store.episodes_without({o.name: o.held_out for o in spec.objects})
     else:
         episodes = np.arange(info.num_episodes)
+    if config.transforms_per_rollout is not None:
+        n = config.transforms_per_rollout
+        if n > info.multiplier:
+            raise PolicyError(f"{store.path}: {config.method} wants {n} transforms per rollout; the store holds "
+                              f"x{info.multiplier} (raise the profile's augmentation_multiplier)")
+        # episodes of one rollout are consecutive, its transforms in drawing order
+        src = store.array("meta/source_rollout")
+        first = np.r_[0, np.flatnonzero(np.diff(src)) + 1]
+        rank = np.arange(len(src)) - np.repeat(first, np.diff(np.r_[first, len(src)]))
+        episodes = episodes[rank[episodes] < n]
     layout = info.action_layout(config.actions, config.arrangement)
     dataset = PolicyDataset(store, layout, config.observation, config.num_points, episodes)
     full = dataset.all()

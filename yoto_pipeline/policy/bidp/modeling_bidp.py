@@ -75,6 +75,13 @@ class BiDPPolicy(DiffusionPolicy):
         self.register_buffer("step_anchor", torch.full((S, G), -1, dtype=torch.long))
         self.needs_labels = config.action_anchor == "object"
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints from before object anchors measured every position from the cloud centroid
+        key = prefix + "step_anchor"
+        if key not in state_dict and self.config.action_anchor == "cloud":
+            state_dict[key] = self.step_anchor.clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def set_anchors(self, step_anchor) -> None:
         """(S, G) object index per predicted step (ActionLayout.step_anchors of the store's anchors)."""
         a = torch.as_tensor(step_anchor, dtype=torch.long)
