@@ -2,7 +2,7 @@
 print where the results are.
 
     python scripts/demo.py [--task pull_drawer] [--profile quick] [--methods bidp] [--max-trials N]
-                           [--specs DIR] [--runs DIR] [--dagster-home DIR]
+                           [--stages checkpoint,eval_report] [--specs DIR] [--runs DIR] [--dagster-home DIR]
 
 Defaults: task_specs/ (or $YOTO_TASK_SPECS), runs/ (or $YOTO_RUNS), dagster_home/ (or $DAGSTER_HOME),
 created with deploy/dagster.sqlite.yaml when missing. Runs appear in `make ui` afterwards.
@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated checkpoint partitions to train and evaluate, or 'all' (training.methods)")
     ap.add_argument("--max-trials", type=int, default=None,
                     help="evaluate only the first N trials of each checkpoint's protocol (default: all)")
+    ap.add_argument("--stages", default=None,
+                    help="comma-separated stages to materialize (e.g. checkpoint,eval_report to add methods to "
+                         "an existing run; earlier stages must be materialized already). Default: every stage")
     args = ap.parse_args(argv)
 
     specs, runs, home = (Path(p).expanduser().resolve() for p in (args.specs, args.runs, args.dagster_home))
@@ -91,6 +94,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     graph = defs.resolve_asset_graph()
     order = [k for k in graph.toposorted_asset_keys if k in set(keys)]
+    if args.stages:
+        wanted = {st.strip() for st in args.stages.split(",") if st.strip()}
+        stages = {k.path[-1] for k in order}
+        if not wanted or wanted - stages:
+            print(f"demo: stages {sorted(wanted - stages) or '(none)'} are not in the group; it has "
+                  f"{[k.path[-1] for k in order]}", file=sys.stderr)
+            return 2
+        order = [k for k in order if k.path[-1] in wanted]
     # consecutive unpartitioned assets run together; a partitioned one runs once per partition the
     # profile uses (the rollouts it keeps, the chosen methods' checkpoints); blocking checks stop the chain
     def demo_partitions(key) -> list[str]:

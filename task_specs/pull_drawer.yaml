@@ -160,6 +160,10 @@ evaluation:
 
 training:
   seed: 0
+  # BiDP, the two baselines, the paper's Table III ablations (ids 1-6; id 7 is BiDP) and Fig. 6's scale
+  # study (bidp_x5: five transforms per rollout; id 5 is BiDP with none, the profile's multiplier the top)
+  methods: [bidp, dp3, equibot, bidp_table3_id1, bidp_table3_id2, bidp_table3_id3, bidp_table3_id4,
+            bidp_table3_id5, bidp_table3_id6, bidp_x5]
   profiles:
     quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
             eval_trials_per_combination: 1}

@@ -135,7 +135,9 @@ def scaling_points(report: EvalReport) -> dict[str, list[tuple[int, SplitEval]]]
         s = m.splits.get("id")
         if m.scale is None or s is None:
             continue
-        groups.setdefault(base_method(m.method), {}).setdefault(int(m.scale), s)
+        # Table III id 5 is BiDP without geometric transforms: the scale study's first point
+        base = "bidp" if table3_row(m) == 5 and not _SCALED.match(key) else base_method(m.method)
+        groups.setdefault(base, {}).setdefault(int(m.scale), s)
     return {meth: sorted(pts.items()) for meth, pts in groups.items() if len(pts) >= 2}
 
 
