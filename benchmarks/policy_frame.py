@@ -9,8 +9,11 @@ workcell frame + object anchors (the default now).
 
     python benchmarks/policy_frame.py [runs/pull_drawer/augmented_dataset] [--task pull_drawer] [--epochs 40]
         [--profile cpu] [--variants gravity/cloud,workcell/cloud,workcell/object] [--sample 60]
+        [--closed-loop runs/pull_drawer/injected_motion]
 
-The network and optimiser are the profile's (cpu by default: 40 epochs at lr 1e-3), one thread."""
+The network and optimiser are the profile's (cpu by default: 40 epochs at lr 1e-3), one thread. With
+--closed-loop, each variant also runs the profile's evaluation protocol in the sim (evaluate/run.py)
+and the row gets its in-distribution and held-out-instance success."""
 from __future__ import annotations
 
 import argparse
@@ -60,13 +63,14 @@ def main() -> int:
     ap.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
     ap.add_argument("--variants", default="gravity/cloud,workcell/cloud,workcell/object")
     ap.add_argument("--sample", type=int, default=60, help="episodes per split whose plans are scored")
+    ap.add_argument("--closed-loop", default=None, help="an injected_motion folder: also evaluate in the sim")
     a = ap.parse_args()
     task = load_task(REPO / "task_specs" / f"{a.task}.yaml")
     profile = task.spec.training.profiles[a.profile]
     rng = np.random.default_rng(0)
     print("| frame / anchor | steps | final loss | training episodes: mm mean / median / p90 | held-out instances: "
-          "mm mean / median / p90 | frame yaw spread, deg |")
-    print("|---|---|---|---|---|---|")
+          "mm mean / median / p90 | frame yaw spread, deg |" + (" closed loop ID | OOD |" if a.closed_loop else ""))
+    print("|---|---|---|---|---|---|" + ("---|---|" if a.closed_loop else ""))
     for variant in a.variants.split(","):
         frame, anchor = variant.split("/")
         upd = {"threads": 1, "encoder.frame": frame, "action_anchor": anchor}
@@ -87,8 +91,15 @@ def main() -> int:
             yaw = frame_yaw_deg(policy, store.clouds("object")[trained][:, :cfg.num_points].astype(np.float32),
                                 store.initial_state()[trained])
             spread = float(np.max(np.abs((yaw - yaw[0] + 180) % 360 - 180)))
+            loop = ""
+            if a.closed_loop:
+                from yoto_pipeline.evaluate.run import evaluate
+                rep = evaluate(task, {"bidp": Path(out)}, a.profile, Path(out) / "eval", injected=Path(a.closed_loop),
+                               videos_per_outcome=0)
+                sp = rep.methods["bidp"].splits
+                loop = "".join(f" {sp[k].successes}/{sp[k].n} |" if k in sp else " - |" for k in ("id", "ood"))
             print(f"| {frame} / {anchor} | {s.step} | {s.final_loss:.4f} | {fmt(tr)} | {fmt(ho)} | {spread:.1f} |"
-                  f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+                  f"{loop}  ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
 
 
