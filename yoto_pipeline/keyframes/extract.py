@@ -26,7 +26,8 @@ Keyposes are the median position and chordal-mean rotation over the pause after 
 grip is the state at the end of that pause. The tied object is the observed object nearest to the
 TCP, with objects followed through the task: a closing hand grasps the nearest object within
 grasp_distance_m; a held object counts where it stood before the grasp for its own hand (a lift
-ties to the object's place, a carry far away to where it goes); a released object that was in the
+ties to the object's place), and once carried farther than carried_away_m from there not at all
+(the carry ties to the nearest other object, where it goes: the mug brought beside the bottle); a released object that was in the
 air rests in or on the object under it and counts as part of it (a pen left in its cup: the cup);
 one never lifted (a drawer pulled, a lid turned) stays where it stood.
 
@@ -89,6 +90,9 @@ class ExtractionConfig:
     densify_sample_s: float = 0.25
     grasp_distance_m: float = 0.06     # a closing hand grasps the nearest object within this distance
     lifted_m: float = 0.015            # an object whose lowest point is this high is carried in the air
+    # a held object carried this far (horizontally) from where it was grasped is on its way somewhere:
+    # the keypose is tied to the nearest other object, the destination (a mug brought to the bottle)
+    carried_away_m: float = 0.08
     max_object_points: int = 1500
     min_observed_markers: int = 2      # synchronous tasks weigh each hand's activity where it is observed
 
@@ -522,6 +526,7 @@ class _ObjectTracker:
         self.held: dict[str, tuple[str, np.ndarray]] = {}  # hand -> (object, T_object_in_hand)
         self.support: dict[str, str] = {}  # released object -> the object it was put in or on
         self.before_grasp: dict[str, np.ndarray] = {}
+        self.grasp_point: dict[str, np.ndarray] = {}  # object -> the TCP position that grasped it
         self.was_lifted: dict[str, bool] = {}
         self.cfg = cfg
 
@@ -535,13 +540,26 @@ class _ObjectTracker:
             self.pose[name] = T_hand @ T_rel
             self.was_lifted[name] = self.was_lifted.get(name, False) or self.lifted(name)
 
+    def carried_away(self, name: str, point: np.ndarray) -> bool:
+        """Whether a held object has been in the air and the hand (at point) is farther than
+        carried_away_m (horizontally) from where it grasped it: a drawer pulled along the table is not
+        carried, a bottle tilted to pour above its own place is not carried away."""
+        grasped_at = self.grasp_point.get(name)
+        if grasped_at is None or not (self.was_lifted.get(name, False) or self.lifted(name)):
+            return False
+        return float(np.linalg.norm(np.asarray(point)[:2] - grasped_at[:2])) > self.cfg.carried_away_m
+
     def distances(self, point: np.ndarray, hand: str | None = None) -> dict[str, float]:
         """Distance from a point to each object. The object `hand` holds counts where it was before
-        the grasp (lifting it ties to its place, carrying it far ties to where it goes); an object
-        put into or onto another counts as part of that one (a pen left in its cup: the cup)."""
+        the grasp (lifting it ties to its place), or not at all once carried away from it (carried_away_m:
+        the keypose is about where it goes, so the nearest other object); an object put into or onto
+        another counts as part of that one (a pen left in its cup: the cup)."""
         held = self.held.get(hand, (None, None))[0] if hand is not None else None
+        skip = held is not None and len(self.clouds) > 1 and self.carried_away(held, point)
         d = {}
         for n in self.clouds:
+            if skip and n == held:
+                continue
             pts = self.points(n, self.before_grasp.get(n) if n == held else None)
             d[n] = float(np.sqrt(((pts - point) ** 2).sum(axis=1).min()))
         for child, parent in self.support.items():
@@ -588,6 +606,7 @@ class _ObjectTracker:
         if d[name] <= self.cfg.grasp_distance_m:
             self.held[hand] = (name, np.linalg.inv(T_hand) @ self.pose[name])
             self.before_grasp[name] = self.pose[name].copy()
+            self.grasp_point[name] = T_hand[:3, 3].copy()
             self.was_lifted[name] = False
 
 
