@@ -9,7 +9,8 @@
 # centre with its z axis out of the mouth (down at first): flipping the basket turns it up.
 # "basket/wall_py" / "wall_ny" sit at the centres of the long walls' outer faces (half height),
 # axes as the body's. The hands point at each other along the body's y (L at wall_py along -y, R
-# at wall_ny along +y: with the basket at yaw 90 deg, L comes from world -x, R from +x), their
+# at wall_ny along +y: with the basket at yaw 15 deg, L comes from world +y turned 15 deg toward
+# the camera, R from -y turned 15 deg away from it, each from its own arm's side), their
 # closed fingertips pressing the long walls at half height, jaws horizontal along the body's x
 # (the gripper bodies stay clear of the table). Turning the basket about the squeeze axis is a
 # roll of both wrists about their approach, opposite ways (L twist -theta, R +theta), in 60 deg
@@ -31,26 +32,34 @@ objects:
       - {category: rattan_basket, size_cm: [26, 17, 12], mass_kg: 0.25, color: [0.5, 0.34, 0.18]}
       - {category: seagrass_basket, size_cm: [22, 16, 11], mass_kg: 0.18, color: [0.74, 0.66, 0.42]}
 
-# 9 positions: 9 positions x 3 instances = 27 rollouts. The basket stands across the table (its
-# length along world y, yaw 90 deg), so that the hands come at its long walls along world x: each
-# arm then reaches forward with its wrist in mid-range (squeezing them along world y, each wrist
-# between its own base and the basket, folds the arms onto themselves and fails at most grid
-# positions: self collisions, the forearm on the table). The nominal grid passes for every basket, and so do the valid area's corners
-# at the augmentation's yaw extremes.
+# 9 positions: 9 positions x 3 instances = 27 rollouts. The basket stands at yaw 15 deg, its length
+# nearly along world x, so that the hands squeeze its long walls from either side of the camera's
+# view, both in sight. Measured (oracle for every basket, inject of the teaching, the 27 grid
+# rollouts; then the synthetic video through perception, inject and replay): at yaw 90 the hands
+# came along world x, R behind the basket from the camera (hidden in frames 42-288, 11 of the 12
+# keyframes found); at yaw 23 and 30 R is still hidden for most of the video (11-12 keyframes, the
+# replay 2/4 at 23); at yaw 15 both hands are tracked (12 of 12 keyframes, the replay 4/4). Nearer
+# yaw 0 the arms fold onto themselves (each wrist between its own base and the basket, the gripper
+# pointing away from its base at table height): at yaw 0 the injected teaching fails (R's fingers
+# hit its upper arm on the first approach), at yaw 10 the oracle fails for the wicker basket (no
+# straight-line roll from the IK branch), and 13 of the 27 grid rollouts pass at yaw 7, 10 at yaw 5.
+# At yaw 15 every grid position passes for every basket, and 20 of 24 sampled augmented episodes
+# (paper profile, yaw 7.5-22.2 deg) re-execute (24 of 24 at yaw 90); 3 of the 4 fail a roll
+# without a straight-line move from the IK branch, 1 a collision.
 placement:
   objects:
     basket:
-      teach: {xy: [0.02, 0.0], yaw_deg: 90}
+      teach: {xy: [0.02, 0.0], yaw_deg: 15}
       grid:
-        - {xy: [-0.01, -0.03], yaw_deg: 90}
-        - {xy: [0.02, -0.03], yaw_deg: 90}
-        - {xy: [0.05, -0.03], yaw_deg: 90}
-        - {xy: [-0.01, 0.0], yaw_deg: 90}
-        - {xy: [0.02, 0.0], yaw_deg: 90}
-        - {xy: [0.05, 0.0], yaw_deg: 90}
-        - {xy: [-0.01, 0.03], yaw_deg: 90}
-        - {xy: [0.02, 0.03], yaw_deg: 90}
-        - {xy: [0.05, 0.03], yaw_deg: 90}
+        - {xy: [-0.01, -0.03], yaw_deg: 15}
+        - {xy: [0.02, -0.03], yaw_deg: 15}
+        - {xy: [0.05, -0.03], yaw_deg: 15}
+        - {xy: [-0.01, 0.0], yaw_deg: 15}
+        - {xy: [0.02, 0.0], yaw_deg: 15}
+        - {xy: [0.05, 0.0], yaw_deg: 15}
+        - {xy: [-0.01, 0.03], yaw_deg: 15}
+        - {xy: [0.02, 0.03], yaw_deg: 15}
+        - {xy: [0.05, 0.03], yaw_deg: 15}
       valid_area: {x: [-0.03, 0.07], y: [-0.05, 0.05]}
 
 augmentation:

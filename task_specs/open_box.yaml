@@ -3,16 +3,24 @@
 # (LR), flick them open (LR), go close to the two short flaps (LR), flick them open (LR).
 # 16 keyframes, 8 a pair of flaps (the paper added frames between the far-apart keyframes).
 #
-# Frames (world/objects/flap_box.py): flap_long_a hinges on the +y top edge, flap_long_b on -y,
-# flap_short_a on +x, flap_short_b on -x; the short flaps lie under the long ones. Each flap frame
-# sits at the middle of its free edge, x along the hinge, y inward (from the hinge toward the box's
-# centre), z up (closed). Every flap is an over-centre toggle: flicked past overcentre_deg (140)
-# it swings on and hangs against the wall; short of it, it falls back shut. The hands dip their
-# closed fingertips through the gap between the free edges, press them lightly against the edge
-# and move them along the edge's arc about the hinge: friction lifts the edge (a slide toward the
-# hinge at constant height friction-locks and tips the box), then the flap rests on the fingers,
-# which carry it over the hinge and past the toggle point outside. Long flaps are W/2 - 2 cm deep
-# (a 4 cm gap for the 2.6 cm of closed fingers). Units: m, deg.
+# Frames (world/objects/flap_box.py, box frame): flap_long_a hinges on the box's +y top edge,
+# flap_long_b on -y, flap_short_a on +x, flap_short_b on -x; the short flaps lie under the long
+# ones. Each flap frame sits at the middle of its free edge, x along the hinge, y inward (from the
+# hinge toward the box's centre), z up (closed). Every flap is an over-centre toggle: flicked past
+# overcentre_deg (140) it swings on and hangs against the wall; short of it, it falls back shut.
+# The hands dip their closed fingertips through the gap between the free edges, press them lightly
+# against the edge and move them along the edge's arc about the hinge: friction lifts the edge (a
+# slide toward the hinge at constant height friction-locks and tips the box), then the flap rests
+# on the fingers, which carry it over the hinge and past the toggle point outside. Long flaps are
+# W/2 - 2 cm deep (a 4 cm gap for the 2.6 cm of closed fingers). Units: m, deg.
+#
+# Layout: the box stands at yaw -90 deg, its long axis (box x) along world y, across the camera's
+# view (the camera looks along world +x): box +x is world -y (R's side), box +y is world +x (away
+# from the camera). So the gap between the long flaps runs from L's side to R's, the hands working
+# it side by side in the camera's view (at yaw 0 the gap ran along the viewing axis and the right
+# hand hid behind the left); flap_long_a hinges on the far edge, flap_long_b on the near one; the
+# short flaps hinge on the edges facing the arms: flap_short_b (box -x) on L's side (world +y),
+# flap_short_a (box +x) on R's side (world -y).
 name: open_box
 description: >-
   Both hands reach into the gap between the long flaps and flick them open outward, then do the
@@ -37,17 +45,17 @@ objects:
 placement:
   objects:
     flap_box:
-      teach: {xy: [0.02, 0.0], yaw_deg: 0}
+      teach: {xy: [0.02, 0.0], yaw_deg: -90}
       grid:
-        - {xy: [-0.01, -0.03]}
-        - {xy: [0.02, -0.03]}
-        - {xy: [0.05, -0.03]}
-        - {xy: [-0.01, 0.0]}
-        - {xy: [0.02, 0.0]}
-        - {xy: [0.05, 0.0]}
-        - {xy: [-0.01, 0.03]}
-        - {xy: [0.02, 0.03]}
-        - {xy: [0.05, 0.03]}
+        - {xy: [-0.01, -0.03], yaw_deg: -90}
+        - {xy: [0.02, -0.03], yaw_deg: -90}
+        - {xy: [0.05, -0.03], yaw_deg: -90}
+        - {xy: [-0.01, 0.0], yaw_deg: -90}
+        - {xy: [0.02, 0.0], yaw_deg: -90}
+        - {xy: [0.05, 0.0], yaw_deg: -90}
+        - {xy: [-0.01, 0.03], yaw_deg: -90}
+        - {xy: [0.02, 0.03], yaw_deg: -90}
+        - {xy: [0.05, 0.03], yaw_deg: -90}
       valid_area: {x: [-0.03, 0.07], y: [-0.05, 0.05]}
 
 augmentation:
@@ -81,8 +89,8 @@ substeps:
     success:
       type: all
       of:
-        - {type: contact, object: flap_box/flap_short_a, arm: L}
-        - {type: contact, object: flap_box/flap_short_b, arm: R}
+        - {type: contact, object: flap_box/flap_short_b, arm: L}
+        - {type: contact, object: flap_box/flap_short_a, arm: R}
   - name: flick_open_short_flaps
     arm: LR
     object: flap_box
@@ -99,17 +107,25 @@ substeps:
 keyframes: {count: 16}
 
 # Keyposes of the teaching instance (small_delivery_box 30 x 22 x 15 cm, long flaps 9 cm, short
-# 8 cm), each hand in the frame of the flap it opens: L the +y and +x flaps, R the -y and -x ones.
-# Positions are (along the hinge, inward, up) from the flap's free edge. The closed fingers reach
-# 13 mm either side of the TCP along the jaw, which points inward, and their tips lie 2 cm beyond
-# the TCP: TCP y = 13 mm - press + r (cos a - 1), z = r sin a + 20 mm - depth of the tips below the
-# edge, for the edge at angle a on its arc of radius r; arc points 20-45 deg apart keep the chords
-# within 2 mm of the arc. The same keyposes open the 7-10 cm flaps of every instance: past ~45 deg
-# the flap rests on the fingers wherever they are along it. The hands work the long flaps 5 cm
-# either side of the box's middle (inside the short flaps' gap: at |x| > 5.9 cm the fingertips
-# would hit the short flaps below) and the short flaps 5 cm off the middle toward their own arm's
-# side. The approach is tilted 20 deg along the hinge, the wrist away from the other hand: with the
-# fingers vertical the two wrist-2 housings (10 cm long across the gap) touch each other.
+# 8 cm), each hand in the frame of the flap it opens, the one on its own side of the box: L
+# flap_long_a and flap_short_b (world +y), R flap_long_b and flap_short_a (world -y); no arm crosses
+# the other. Positions are (along the hinge, inward, up) from the flap's free edge. The closed
+# fingers reach 13 mm either side of the TCP along the jaw, which points inward, and their tips lie
+# 2 cm beyond the TCP: TCP y = 13 mm - press + r (cos a - 1), z = r sin a + 20 mm - depth of the
+# tips below the edge, for the edge at angle a on its arc of radius r; arc points 20-45 deg apart
+# keep the chords within 2 mm of the arc. The same keyposes open the 7-10 cm flaps of every
+# instance: past ~45 deg the flap rests on the fingers wherever they are along it. The hands work
+# the long flaps 5 cm either side of the box's middle, L at world y = +5 cm and R at -5 cm (inside
+# the short flaps' gap: more than 5.9 cm off the middle the fingertips would hit the short flaps
+# below); L carries flap_long_a away from the camera, R flap_long_b toward it. The short flaps they
+# work 5 cm off the middle along the hinge (world x), on opposite ends: L 5 cm nearer the camera, R
+# 5 cm farther. On the long flaps the approach is tilted 20 deg along the hinge, the wrist away
+# from the other hand (toward its own arm): with the fingers vertical the two wrist-2 housings,
+# 10 cm apart, collide (measured: 6.6 mm of overlap at keyframe 1). On the short flaps the hands
+# are 15 cm apart and the fingers point straight down, which the tracker follows best (measured on
+# the synthetic video: tilted as on the long flaps, L's wrist toward the camera, it found 15 of the
+# 16 keyframes; both wrists tilted away from the camera, 16 but L's keyposes 10, 11 and 13 36-44
+# deg off; straight down, 16 with L within 14 deg).
 teaching:
   fps: 20
   hold_s: 0.4
@@ -148,36 +164,36 @@ teaching:
       R: {ref: flap_box/flap_long_b, pos: [0.05, -0.164, 0.025], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
     # 9 above the gap between the short flaps
     - t: 10.8
-      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.087], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.087], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.087], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 10 dip the fingertips below the short flaps' free edges
     - t: 12.0
-      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, 0.017, 0.007], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, 0.017, 0.007], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 11 press 2 mm against the free edges
     - t: 12.8
-      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.011, 0.007], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, 0.011, 0.007], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, 0.011, 0.007], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 12 along the arcs (8 cm about the hinges), ~20 deg
     - t: 13.8
-      L: {ref: flap_box/flap_short_a, pos: [0.05, 0.006, 0.034], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, 0.006, 0.034], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, 0.006, 0.034], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, 0.006, 0.034], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 13 ~45 deg
     - t: 14.8
-      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.012, 0.064], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.012, 0.064], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, -0.012, 0.064], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, -0.012, 0.064], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 14 ~90 deg, upright
     - t: 16.0
-      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.068, 0.084], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.068, 0.084], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, -0.068, 0.084], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, -0.068, 0.084], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 15 over the hinges, ~135 deg
     - t: 17.2
-      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.124, 0.059], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.124, 0.059], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, -0.124, 0.059], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, -0.124, 0.059], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
     # 16 ~165 deg, past the toggle point
     - t: 18.4
-      L: {ref: flap_box/flap_short_a, pos: [0.05, -0.144, 0.023], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
-      R: {ref: flap_box/flap_short_b, pos: [0.05, -0.144, 0.023], approach: [-0.342, 0, -0.94], jaw: [0, 1, 0], grip: closed}
+      L: {ref: flap_box/flap_short_b, pos: [0.05, -0.144, 0.023], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
+      R: {ref: flap_box/flap_short_a, pos: [0.05, -0.144, 0.023], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
 
 evaluation:
   trials_per_combination: 5   # 5 per box: 5 x 4 = 20 trials (paper)
