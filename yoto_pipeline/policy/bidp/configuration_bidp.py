@@ -8,6 +8,11 @@
     5   x           x                 x            -
     6   x           x                 -            x
     7   x           x                 x            x        (BiDP)
+
+Rows with the object observation and sparse keyframes (4-7) also measure each keypose from the points
+of the object it moves with (action_anchor "object"): only the object cloud says which point is which
+object, and a dense step has no single object. So the object/scene switch (rows 3 and 4) carries the
+anchors with it; a config with action_anchor set to "cloud" (with_updates) separates the two.
 """
 from __future__ import annotations
 
