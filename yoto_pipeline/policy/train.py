@@ -113,6 +113,9 @@ def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyC
     names = tuple(o.name for o in spec.objects)
     if info.objects != names:
         raise PolicyError(f"{store.path}: attrs objects {list(info.objects)} differ from the spec's {list(names)}")
+    if config.action_anchor == "object" and info.action_anchor is None:
+        raise PolicyError(f"{store.path}: {config.method} anchors its actions on objects, but the store has no "
+                          f"attrs['action_anchor'] (written before it existed): rebuild the augmented_dataset")
     if config.exclude_held_out:
         episodes = store.episodes_without({o.name: o.held_out for o in spec.objects})
     else:
@@ -131,9 +134,6 @@ def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyC
     dataset = PolicyDataset(store, layout, config.observation, config.num_points, episodes)
     full = dataset.all()
     feats = torch.from_numpy(actions_to_features(full["action"].numpy()))
-    if config.action_anchor == "object" and info.action_anchor is None:
-        raise PolicyError(f"{store.path}: {config.method} anchors its actions on objects, but the store has no "
-                          f"attrs['action_anchor'] (written before it existed): rebuild the augmented_dataset")
     return TrainingData(store, layout, dataset, full["points"], full["labels"], full["state"], feats, episodes)
 
 

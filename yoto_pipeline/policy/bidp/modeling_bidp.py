@@ -73,7 +73,10 @@ class BiDPPolicy(DiffusionPolicy):
         # per predicted step and group, the object index its position is measured from (-1 the cloud
         # centroid); set from the store before the normalizer fit (set_anchors), saved with the weights
         self.register_buffer("step_anchor", torch.full((S, G), -1, dtype=torch.long))
-        self.needs_labels = config.action_anchor == "object"
+
+    @property
+    def needs_labels(self) -> bool:
+        return self.config.action_anchor == "object"
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # checkpoints from before object anchors measured every position from the cloud centroid
