@@ -9,10 +9,12 @@ in the first frame, track the hands, extract the keyframes; then report
 - open/closed accuracy over the tracked frames;
 - keyframe recall within +-2 frames, keyframe count and motion mask against the task file;
 - object observation: distance of each object's observed box centre from its true centre (mm);
-- tracking speed in frame pairs per second (wall clock, this machine).
+- tracking speed in frame pairs per second (wall clock, this machine);
+- with --inject, the extracted keyframes injected into the arms and replayed in the sim at the
+  teaching placement (substeps passed / total: what the pipeline's injected_motion check asks).
 
     .venv/bin/python benchmarks/perception.py [task files or folders] [--work DIR] [--json OUT]
-                                              [--figures DIR] [--keyframes N]
+                                              [--figures DIR] [--keyframes N] [--inject]
 
 Default: every task in task_specs/; the work folder (default /tmp/yoto-bench-perception) keeps the
 rendered demos so a rerun only re-tracks. A markdown table goes to stdout.
@@ -93,7 +95,20 @@ def score(task, raw, objects, tracks, keyframes, gt: dict) -> dict:
     }
 
 
-def run(paths: list[Path], work: Path, figures: Path | None, keyframes_limit: int | None) -> list[dict]:
+def replay(task, keyframes) -> str:
+    """'passed/total' substeps of the sim replay of the keyframes, with the first issue if any."""
+    from yoto_pipeline.proliferate.inject import inject
+    try:
+        motion = inject(task, keyframes, video=False, raise_on_failure=False)
+    except Exception as exc:  # a keyframe set the injection refuses outright
+        return f"not injected: {exc}"
+    out = f"{motion.substeps_passed}/{len(task.spec.substeps)}"
+    issues = getattr(motion, "issues", None)
+    return out + (f" ({issues[0].describe()[:160]})" if issues else "")
+
+
+def run(paths: list[Path], work: Path, figures: Path | None, keyframes_limit: int | None,
+        with_replay: bool = False) -> list[dict]:
     rows = []
     for path in paths:
         task = load_task(path)
@@ -118,6 +133,8 @@ def run(paths: list[Path], work: Path, figures: Path | None, keyframes_limit: in
         row["error"] = error
         row["pairs_per_s"] = round(raw.n_frames / track_s, 1)
         row["render_s"] = round(render_s, 1)
+        if with_replay and kf is not None:
+            row["replay"] = replay(task, kf)
         rows.append(row)
         if figures is not None and kf is not None:
             figures.mkdir(parents=True, exist_ok=True)
@@ -140,6 +157,8 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         if r.get("error"):
             lines.append(f"\n{r['task']}: keyframes not extracted: {r['error']}")
+        if r.get("replay"):
+            lines.append(f"\n{r['task']}: replay from the video's keyframes, substeps passed {r['replay']}")
         if r.get("dropouts"):
             lines.append(f"\n{r['task']}: tracking dropouts {r['dropouts']}")
     return "\n".join(lines)
@@ -152,12 +171,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="also write the rows as JSON here")
     ap.add_argument("--figures", help="write each task's Fig. 5 PNG into this folder")
     ap.add_argument("--keyframes", type=int, help="render only the first N keyframes (quick runs)")
+    ap.add_argument("--inject", action="store_true", help="also inject the extracted keyframes and replay them")
     args = ap.parse_args(argv)
     paths: list[Path] = []
     for p in args.paths or [str(ROOT / "task_specs")]:
         path = Path(p)
         paths += discover_task_files(path) if path.is_dir() else [path]
-    rows = run(paths, Path(args.work), Path(args.figures) if args.figures else None, args.keyframes)
+    rows = run(paths, Path(args.work), Path(args.figures) if args.figures else None, args.keyframes, args.inject)
     print(markdown(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))

@@ -5,7 +5,8 @@ instances the OOD evaluation uses), and how far the frame turns between episodes
 
 Variants (PolicyConfig encoder.frame / action_anchor): gravity frame + cloud centroid (the default until
 2026-12-15), frozen random-VN frame + cloud centroid (before that), workcell frame + cloud centroid,
-workcell frame + object anchors (the default now).
+workcell frame + object anchors (the default since 2026-12-15), object frame (the workcell frame turned
+with the cloud's principal axis, pointnet.object_frame) + object anchors.
 
     python benchmarks/policy_frame.py [runs/pull_drawer/augmented_dataset] [--task pull_drawer] [--epochs 40]
         [--profile cpu] [--variants gravity/cloud,workcell/cloud,workcell/object] [--sample 60]

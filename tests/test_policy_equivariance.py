@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from dataset_fixtures import small_config, toy_async, write_store
 from yoto_pipeline.dataset.reader import PolicyDataset, open_store
 from yoto_pipeline.policy.actions import actions_to_features
-from yoto_pipeline.policy.blocks.pointnet import SIM3Encoder
+from yoto_pipeline.policy.blocks.pointnet import SIM3Encoder, object_frame, workcell_frame
 from yoto_pipeline.policy.factory import make_policy, method_config
 from yoto_pipeline.policy.inference import LoadedPolicy
 from yoto_pipeline.policy.rotations import random_rotation
@@ -57,8 +57,8 @@ def _move_feats(f, Q, lam, t):
 
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
-@pytest.mark.parametrize("knn,frame", [(0, "workcell"), (4, "workcell"), (0, "gravity"), (4, "gravity"),
-                                       (0, "frozen"), (4, "learned")])
+@pytest.mark.parametrize("knn,frame", [(0, "workcell"), (4, "workcell"), (0, "object"), (0, "gravity"),
+                                       (4, "gravity"), (0, "frozen"), (4, "learned")])
 def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     torch.manual_seed(0)
     enc = SIM3Encoder(hidden=16, layers=4, knn=knn, frame=frame).to(dtype)
@@ -80,19 +80,21 @@ def test_encoder_is_sim3_equivariant(store, dtype, tol, knn, frame):
     torch.testing.assert_close(enc(pts[:, perm], up, reference=ref).invariant, a.invariant, atol=tol * 10, rtol=0)
 
 
-def test_workcell_frame_needs_its_reference(store):
-    enc = SIM3Encoder(hidden=8, layers=2, frame="workcell")
+@pytest.mark.parametrize("frame", ["workcell", "object"])
+def test_workcell_frame_needs_its_reference(store, frame):
+    enc = SIM3Encoder(hidden=8, layers=2, frame=frame)
     with pytest.raises(ValueError, match="reference"):
         enc(torch.from_numpy(store.clouds("object")[:1]))
 
 
 def _frame_yaw(enc, clouds: np.ndarray) -> np.ndarray:
+    ref = torch.tensor([[0.0, 1.0, 0.0]]).expand(len(clouds), 3)   # the arms' baseline, held
     with torch.no_grad():
-        R = enc.pose(torch.from_numpy(clouds))[2].numpy()
+        R = enc.pose(torch.from_numpy(clouds), reference=ref)[2].numpy()
     return np.degrees(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
 
 
-@pytest.mark.parametrize("frame,stable", [("gravity", True), ("frozen", False)])
+@pytest.mark.parametrize("frame,stable", [("gravity", True), ("object", True), ("frozen", False)])
 def test_frame_follows_small_object_moves(store, frame, stable):
     """Each object of each cloud moved by up to 2 cm and turned by up to 8 deg about the table normal,
     independently (the quick profile's augmentation): a stable frame turns by about as much."""
@@ -112,11 +114,37 @@ def test_frame_follows_small_object_moves(store, frame, stable):
         d = (_frame_yaw(enc, moved.astype(np.float32)) - base + 180) % 360 - 180
         jumps.append(np.abs(d))
     worst = float(np.max(jumps))
-    # measured: gravity 5.7 deg at worst, frozen 34.6 deg
+    # measured: gravity 5.7 deg at worst, object 5.1, frozen 34.6 deg
     if stable:
         assert worst < 12.0, worst
     else:
         assert worst > 25.0, worst
+
+
+def test_object_frame_turns_with_the_cloud_but_never_flips():
+    """The object frame follows a yaw of the cloud alone (the arms' baseline held), reads the
+    cloud's axis mod 90 deg (a cloud turned by 180 deg gets the same frame: no flips), and keeps the
+    workcell's frame for a cloud without a clear horizontal axis."""
+    gen = torch.Generator().manual_seed(5)
+    box = (torch.rand(1, 400, 3, generator=gen) - 0.5) * torch.tensor([0.30, 0.12, 0.10])
+    up, ref = torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[0.0, 1.0, 0.0]])
+
+    def yaw(points):
+        F = object_frame(points - points.mean(1, keepdim=True), up, ref)
+        W = workcell_frame(ref, up)
+        return float(np.degrees(float(torch.atan2(F[0, 1, 0], F[0, 0, 0]) - torch.atan2(W[0, 1, 0], W[0, 0, 0]))))
+
+    def turned(points, deg):
+        return points @ torch.from_numpy(Rotation.from_euler("z", deg, degrees=True).as_matrix()).float().T
+
+    base = yaw(box)                                                      # the sampled box's own axis
+    assert abs(base) < 5.0
+    for deg in (-25.0, 15.0, 30.0):
+        assert abs(yaw(turned(box, deg)) - base - deg) < 3.0, deg
+    assert abs(yaw(turned(box, 180.0 + 15.0)) - yaw(turned(box, 15.0))) < 1e-3
+    theta = torch.rand(1, 400, generator=gen) * 2 * np.pi                 # a cylinder seen all round
+    round_cloud = torch.stack([0.05 * torch.cos(theta), 0.05 * torch.sin(theta), torch.rand(1, 400, generator=gen)], -1)
+    assert abs(yaw(turned(round_cloud, 30.0))) < 4.0
 
 
 def _policy(store, method):

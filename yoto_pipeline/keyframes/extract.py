@@ -95,6 +95,17 @@ class ExtractionConfig:
     carried_away_m: float = 0.08
     max_object_points: int = 1500
     min_observed_markers: int = 2      # synchronous tasks weigh each hand's activity where it is observed
+    # synchronous tasks: while both hands hold one object (a lid, a basket) they are one rigid chain,
+    # so their offset is the same at every keyframe of the hold; each keyframe's own reading of it
+    # carries both hands' errors (uncover_lid: 4-11 mm back and forth along the lid, which shears the
+    # lid and drags the box). The hold's offset is their median, applied about each keyframe's
+    # midpoint, within stretches where the hands turn less than rigid_hold_turn_deg (the offset turns
+    # with the object, and the tracked rotations are too coarse to carry it round) and the readings
+    # agree within rigid_hold_tolerance_m (beyond that the hands did move apart or together: hands
+    # squeezing with closed fingers count as holding before they squeeze, and after they let go).
+    rigid_hold: bool = True
+    rigid_hold_turn_deg: float = 10.0
+    rigid_hold_tolerance_m: float = 0.02
 
 
 # --------------------------------------------------------------------------- per-hand signals
@@ -470,6 +481,61 @@ def _chordal_mean(quats: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig) -> list[dict]:
+    """Give both hands one offset over each stretch of keyframes in which they hold the same object
+    together (ExtractionConfig.rigid_hold); rows[k][hand] holds 'pos' (3,), 'R' (3, 3), 'grip' and
+    'held' (the object carried into keyframe k). A stretch starts at the keyframe where both hands
+    have closed on the object they then carry together and ends at the last keyframe they carry it
+    into; it is split where either hand has turned more than rigid_hold_turn_deg from the stretch's
+    first keyframe or where its offset reading leaves the stretch's median by more than
+    rigid_hold_tolerance_m. Positions are moved in place; returns one record per adjusted stretch."""
+    def together(k: int) -> str | None:
+        held = {rows[k][h]["held"] for h in HANDS}
+        return held.pop() if len(held) == 1 and None not in held else None
+
+    stretches: list[list[int]] = []
+    k = 0
+    while k < len(rows):
+        obj = together(k)
+        if obj is None:
+            k += 1
+            continue
+        run = [k]
+        while run[-1] + 1 < len(rows) and together(run[-1] + 1) == obj:
+            run.append(run[-1] + 1)
+        if k > 0 and all(rows[k - 1][h]["grip"] == "closed" for h in HANDS):
+            run.insert(0, k - 1)                                   # the grasp: the chain closes there
+        stretches.append(run)
+        k = run[-1] + 1
+    limit = np.radians(cfg.rigid_hold_turn_deg)
+    records = []
+    for run in stretches:
+        def offset(k: int) -> np.ndarray:
+            return rows[k]["R"]["pos"] - rows[k]["L"]["pos"]
+
+        pieces, cur = [], [run[0]]
+        for k in run[1:]:
+            turn = max(Rotation.from_matrix(rows[cur[0]][h]["R"].T @ rows[k][h]["R"]).magnitude() for h in HANDS)
+            apart = np.linalg.norm(offset(k) - np.median([offset(j) for j in cur], axis=0))
+            if turn > limit or apart > cfg.rigid_hold_tolerance_m:
+                pieces.append(cur)
+                cur = []
+            cur.append(k)
+        pieces.append(cur)
+        for piece in pieces:
+            if len(piece) < 2:
+                continue
+            offsets = np.array([offset(k) for k in piece])
+            common = np.median(offsets, axis=0)
+            for k in piece:
+                mid = (rows[k]["L"]["pos"] + rows[k]["R"]["pos"]) / 2
+                rows[k]["L"]["pos"], rows[k]["R"]["pos"] = mid - common / 2, mid + common / 2
+            spread = np.linalg.norm(offsets - common, axis=1)
+            records.append({"keyframes": [int(piece[0]), int(piece[-1])],
+                            "offset_spread_mm": round(float(spread.max()) * 1000, 1)})
+    return records
+
+
 def _densify(cands: list[_Candidate], motions: dict[str, HandMotion], cfg: ExtractionConfig,
              fps: float) -> list[_Candidate]:
     # the path is measured between samples densify_sample_s apart: summed frame to frame, the
@@ -718,9 +784,10 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
     last_tied: dict[str, tuple[str | None, float | None]] = {h: (None, None) for h in HANDS}
     keyframes = []
     untracked: list[list] = []  # (keyframe, arm) whose keypose falls in a tracking gap (interpolated)
+    rows: list[dict[str, dict]] = []
     for k, c in enumerate(cands):
         nxt = cands[k + 1].frame if k + 1 < len(cands) else n
-        poses = {}
+        row: dict[str, dict] = {}
         for h in HANDS:
             m = motions[h]
             moved = h in c.arms
@@ -751,13 +818,21 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
                     name = min(d, key=d.get)
                     last_tied[h] = (name, d[name])
             tied, dist = last_tied[h]
+            row[h] = {"moved": moved, "pos": np.asarray(pos, float), "R": R, "grip": grip, "tied": tied,
+                      "dist": dist, "held": held}
+            tracker.update_grip(h, grip, T)
+        rows.append(row)
+    holds = rigid_holds(rows, cfg) if sync and cfg.rigid_hold else []
+    for k, (c, row) in enumerate(zip(cands, rows)):
+        poses = {}
+        for h, r in row.items():
+            pos, R = r["pos"], r["R"]
             pc = vec_tuple(T_cw[:3, :3] @ pos + T_cw[:3, 3]) if T_cw is not None else None
             Rc = matrix_tuple(T_cw[:3, :3] @ R) if T_cw is not None else None
-            poses[h] = ArmKeypose(moved=moved, position=vec_tuple(pos), rotation=matrix_tuple(R),
-                                  position_camera=pc, rotation_camera=Rc, grip=grip,
-                                  tied_object=tied, tied_distance_m=None if dist is None else round(dist, 4),
-                                  held_object=held)
-            tracker.update_grip(h, grip, T)
+            poses[h] = ArmKeypose(moved=r["moved"], position=vec_tuple(pos), rotation=matrix_tuple(R),
+                                  position_camera=pc, rotation_camera=Rc, grip=r["grip"], tied_object=r["tied"],
+                                  tied_distance_m=None if r["dist"] is None else round(r["dist"], 4),
+                                  held_object=r["held"])
         keyframes.append(Keyframe(index=k, frame=int(c.frame), time_s=round(c.frame / fps, 6), arms=c.arms,
                                   sources=list(c.sources), poses=poses))
 
@@ -772,6 +847,7 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
         "jitter_deg": {h: round(float(np.degrees(motions[h].noise_rad)), 3) for h in HANDS},
         "grip_changes": [[int(f), h, "closed" if g else "open"] for f, h, g in grip_events],
         "keyposes_in_gaps": untracked,
+        "rigid_holds": holds,
     }
     return Keyframes(task=task.name, synchronous=sync, fps=fps, n_frames=n, keyframes=keyframes,
                      diagnostics=diagnostics)

@@ -28,7 +28,7 @@ class EncoderConfig(Strict):
     hidden: PositiveInt = 64                      # VN channels (sim3_vn)
     layers: int = Field(4, ge=2)                  # VN layers (sim3_vn)
     knn: int = Field(0, ge=0)                     # neighbours of the first VN layer; 0 = none
-    frame: Literal["workcell", "gravity", "frozen", "learned"] = "workcell"  # equivariant frame (sim3_vn; SIM3Encoder)
+    frame: Literal["workcell", "object", "gravity", "frozen", "learned"] = "workcell"  # equivariant frame (sim3_vn; SIM3Encoder)
     widths: tuple[PositiveInt, ...] = (64, 128, 256)  # per-point MLP (mlp)
     out_dim: PositiveInt = 64                     # pooled feature size (mlp)
 

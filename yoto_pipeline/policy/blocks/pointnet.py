@@ -139,7 +139,40 @@ def workcell_frame(reference: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.cross(d, up, dim=-1), d, up], dim=-1)
 
 
-FRAMES = ("workcell", "gravity", "frozen", "learned")
+# object_frame: how much anisotropy (0 round, 1 a line) the cloud's horizontal spread needs before
+# its axis turns the frame half-way from the workcell's (a near-square lid, a bottle seen from all
+# round stay with the workcell; a drawer cabinet, a bottle's visible half turn it)
+OBJECT_FRAME_BLEND = 0.1
+
+
+def object_frame(x: torch.Tensor, up: torch.Tensor, reference: torch.Tensor,
+                 blend: float = OBJECT_FRAME_BLEND) -> torch.Tensor:
+    """(B, N, 3) centred cloud, (B, 3) up, (B, 3) reference (the right-to-left TCP direction) ->
+    (B, 3, 3): the workcell frame turned about up by the cloud's deviation from it.
+
+    The deviation is the angle from the nearest workcell axis (e1 = d x up or e2 = d) to the
+    principal axis of the cloud's horizontal spread, in (-45, 45] deg: read mod 90 deg, so neither
+    the principal axis' sign (the gravity frame's 180 deg flips) nor which workcell axis it lies
+    along matters. It is weighted by the spread's anisotropy against `blend` (the quadrupled-angle
+    average of the two), so a cloud without a clear axis keeps the workcell's. A yaw of the objects
+    alone (the augmentation's, a placement's) then turns the frame with them, which the workcell
+    frame cannot: a yaw the cloud does not show (a round bottle) would leave its keyposes unexplained
+    there. Equivariant: rotating cloud, reference and up by Q rotates the frame by Q."""
+    W = workcell_frame(reference, up)                                        # columns e1, e2, up
+    h = x @ W                                                                # (B, N, 3) workcell coordinates
+    hx, hy = h[..., 0], h[..., 1]
+    cxx, cyy, cxy = (hx * hx).mean(1), (hy * hy).mean(1), (hx * hy).mean(1)
+    tr = (cxx + cyy).clamp_min(1e-12)
+    c2, s2 = (cxx - cyy) / tr, 2.0 * cxy / tr                                # anisotropy * (cos 2t, sin 2t)
+    a = torch.sqrt(c2 * c2 + s2 * s2).clamp_min(1e-12)
+    c4, s4 = (c2 * c2 - s2 * s2) / a, 2.0 * c2 * s2 / a                      # anisotropy * (cos 4t, sin 4t)
+    delta = torch.atan2(s4, c4 + blend) / 4.0
+    cd, sd = torch.cos(delta)[:, None], torch.sin(delta)[:, None]
+    e1, e2 = W[..., 0], W[..., 1]
+    return torch.stack([cd * e1 + sd * e2, cd * e2 - sd * e1, W[..., 2]], dim=-1)
+
+
+FRAMES = ("workcell", "object", "gravity", "frozen", "learned")
 
 
 class SIM3Encoder(nn.Module):
@@ -147,6 +180,7 @@ class SIM3Encoder(nn.Module):
 
     frame "workcell" (default): workcell_frame of the reference that forward(points, up, reference)
     is given (the policy passes the arms' TCP baseline from the proprioception).
+    frame "object": object_frame, the workcell frame turned with the cloud's principal axis.
     frame "gravity": gravity_frame of the canonical cloud about the up vector (a buffer, the world's
     z; forward(points, up) takes another, e.g. to check full SO(3) equivariance).
     frame "frozen": the frame comes from a small VN PointNet of its own that keeps its seeded initial
@@ -178,18 +212,20 @@ class SIM3Encoder(nn.Module):
 
     @property
     def needs_reference(self) -> bool:
-        return self.frame_mode == "workcell"
+        return self.frame_mode in ("workcell", "object")
 
     def _frame(self, x: torch.Tensor, z: torch.Tensor | None, up: torch.Tensor | None = None,
                reference: torch.Tensor | None = None) -> torch.Tensor:
-        if self.frame_mode in ("gravity", "workcell"):
+        if self.frame_mode in ("gravity", "workcell", "object"):
             with torch.no_grad():
                 up = self.up.to(x.dtype) if up is None else up.to(x.dtype)
                 up = up.expand(x.shape[0], 3) if up.dim() == 1 else up
                 if self.frame_mode == "gravity":
                     return gravity_frame(x, up)
                 if reference is None:
-                    raise ValueError("the workcell frame needs a reference vector (the arms' TCP baseline)")
+                    raise ValueError(f"the {self.frame_mode} frame needs a reference vector (the arms' TCP baseline)")
+                if self.frame_mode == "object":
+                    return object_frame(x, up, reference.to(x.dtype))
                 return workcell_frame(reference.to(x.dtype), up)
         if self.frame_net is not None:
             with torch.no_grad():
