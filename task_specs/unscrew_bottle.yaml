@@ -159,6 +159,11 @@ evaluation:
 
 training:
   seed: 0
+  # BiDP's frame turns with the bottle's cloud here: the augmentation turns the round bottle about its
+  # axis and its keyposes with it, a yaw the workcell frame cannot see in a round cloud (plan error on
+  # the cpu profile's training episodes 1.2 mm with it, 3.7 mm without; benchmarks/policy_frame.py)
+  overrides:
+    bidp: {encoder.frame: object}
   profiles:
     quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
             eval_trials_per_combination: 1}

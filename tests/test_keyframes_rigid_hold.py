@@ -50,6 +50,10 @@ def test_hands_moving_apart_or_turning_or_holding_different_things_are_not_merge
                  turns_deg=[0.0, 2.0, 60.0])
     assert [r["keyframes"] for r in rigid_holds(flip, cfg)] == [[0, 1]]
 
+    hinged = _rows([[0, -0.3, 0], [0, -0.31, 0]], np.zeros((2, 3)), ["flap_box"] * 2)   # a flap each
+    assert rigid_holds(hinged, cfg, rigid_objects={"lidded_box"}) == []
+    assert rigid_holds(hinged, cfg, rigid_objects={"flap_box"}) != []
+
     apart = _rows([[0, -0.3, 0], [0, -0.31, 0]], np.zeros((2, 3)), ["cap", "cap"])
     for r in apart:                                        # each hand holds a thing of its own
         r["R"]["held"] = "bottle"

@@ -204,6 +204,23 @@ def test_profiles_come_from_the_task_spec(drawer):
         resolve_config(spec, "act", "quick")
 
 
+def test_task_file_overrides_set_config_fields_per_method(drawer):
+    training = drawer.spec.training.model_copy(update={"overrides": {
+        "bidp": {"encoder.frame": "object", "optim.epochs": 7}, "bidp_x5": {"optim.epochs": 9}}})
+    spec = drawer.spec.model_copy(update={"training": training})
+    bidp, x5, dp3 = (resolve_config(spec, m, "quick") for m in ("bidp", "bidp_x5", "dp3"))
+    assert (bidp.encoder.frame, bidp.optim.epochs) == ("object", 7)
+    assert (x5.encoder.frame, x5.optim.epochs, x5.transforms_per_rollout) == ("object", 9, 5)  # bidp's, then its own
+    assert dp3 == resolve_config(drawer.spec, "dp3", "quick")
+    for bad, match in (({"encoder.frme": "object"}, "overrides.bidp.encoder.frme"),
+                       ({"encoder.frame": "sideways"}, "overrides.bidp.encoder.frame")):
+        wrong = drawer.spec.model_copy(update={"training": training.model_copy(update={"overrides": {"bidp": bad}})})
+        with pytest.raises(PolicyError, match=match):
+            resolve_config(wrong, "bidp", "quick")
+    with pytest.raises(ValueError, match="does not list"):
+        type(training).model_validate({**training.model_dump(), "overrides": {"act": {"seed": 1}}})
+
+
 def test_store_of_another_task_is_rejected(lid, drawer_data, tmp_path):
     with pytest.raises(PolicyError, match="not 'uncover_lid'"):
         train(drawer_data, lid, _tiny("bidp"), "quick", tmp_path / "x")

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, median_filter
 from scipy.spatial.transform import Rotation
 
+from ..spec.kinds import KINDS
 from ..spec.loader import LoadedTask
 from .errors import KeyframeError
 from .model import ArmKeypose, Keyframe, Keyframes, matrix_tuple, vec_tuple
@@ -481,17 +482,21 @@ def _chordal_mean(quats: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
-def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig) -> list[dict]:
+def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
+                rigid_objects: set[str] | None = None) -> list[dict]:
     """Give both hands one offset over each stretch of keyframes in which they hold the same object
     together (ExtractionConfig.rigid_hold); rows[k][hand] holds 'pos' (3,), 'R' (3, 3), 'grip' and
     'held' (the object carried into keyframe k). A stretch starts at the keyframe where both hands
     have closed on the object they then carry together and ends at the last keyframe they carry it
-    into; it is split where either hand has turned more than rigid_hold_turn_deg from the stretch's
+    into (of rigid_objects only, where given: an object with joints, a box's flaps, a drawer, may be
+    held by both hands at parts that move apart); it is split where either hand has turned more than
+    rigid_hold_turn_deg from the stretch's
     first keyframe or where its offset reading leaves the stretch's median by more than
     rigid_hold_tolerance_m. Positions are moved in place; returns one record per adjusted stretch."""
     def together(k: int) -> str | None:
         held = {rows[k][h]["held"] for h in HANDS}
-        return held.pop() if len(held) == 1 and None not in held else None
+        obj = held.pop() if len(held) == 1 else None
+        return obj if obj is not None and (rigid_objects is None or obj in rigid_objects) else None
 
     stretches: list[list[int]] = []
     k = 0
@@ -822,7 +827,9 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
                       "dist": dist, "held": held}
             tracker.update_grip(h, grip, T)
         rows.append(row)
-    holds = rigid_holds(rows, cfg) if sync and cfg.rigid_hold else []
+    # an object without joints is one rigid body in both hands
+    jointless = {o.name for o in task.spec.objects if not KINDS[o.kind].joints}
+    holds = rigid_holds(rows, cfg, jointless) if sync and cfg.rigid_hold else []
     for k, (c, row) in enumerate(zip(cands, rows)):
         poses = {}
         for h, r in row.items():

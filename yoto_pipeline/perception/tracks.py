@@ -47,6 +47,8 @@ from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
 
+THUMB_TIP, PINKY_TIP = KEYPOINTS.index("thumb_tip"), KEYPOINTS.index("pinky_tip")
+
 if TYPE_CHECKING:  # pragma: no cover
     from ..demo.ingest import RawVideo
 
@@ -79,6 +81,18 @@ class TrackingConfig:
                                                       # is seen this much more closed after them (_refit_hidden)
     clenched_reach_m: float = 0.04                    # ... at most this: an empty fist (nothing between the
                                                       # fingers), a closed gripper touching nothing
+    # A closed hand keeps its fingers' shape until it opens (a grasp, closed fingers pressing flaps):
+    # each frame's fit reads the articulation afresh, and where the thumb and pinky are hidden the
+    # reach is seen only through the middle tip's few-mm offset from the index and ring tips, so it
+    # wanders (open_box's dip: 36 mm fitted, 20 true; the hidden thumb then lands 30 mm off and the
+    # centre 14). Over each closed run at least grasp_shape_min_s long, the articulation is held at
+    # its median over the run (after grasp_shape_settle_s of fingers still closing), and the frames
+    # of the run that show neither the thumb nor the pinky tip are refitted with it (where either is
+    # lifted, the frame's own fit sees the reach).
+    hold_grasp_shape: bool = True
+    grasp_shape_settle_s: float = 0.25
+    grasp_shape_min_s: float = 0.5
+    grasp_shape_weight_m: float = 0.2                 # the held articulation's prior stiffness (hand_fit)
     hand_fit: HandFitConfig = field(default_factory=HandFitConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -536,6 +550,43 @@ def _complete_with_model(measured: np.ndarray, filled: np.ndarray, fits: dict[in
     return out
 
 
+def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple], grip: np.ndarray, hand: str,
+                       cfg: TrackingConfig, fps: float, centre: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """Refit the frames of every closed run of a hand that lift neither the thumb nor the pinky tip,
+    with the articulation held at the run's median (TrackingConfig.hold_grasp_shape); fits are
+    replaced in place where the refit succeeds. Returns the (first, last) frames of the runs."""
+    import dataclasses
+
+    settle = int(round(cfg.grasp_shape_settle_s * fps))
+    min_len = max(2, int(round(cfg.grasp_shape_min_s * fps)))
+    held = dataclasses.replace(cfg.hand_fit, prior_weight_m=cfg.grasp_shape_weight_m)
+    change = np.flatnonzero(np.diff(grip.astype(np.int8))) + 1
+    starts, ends = np.concatenate([[0], change]), np.concatenate([change, [len(grip)]])
+    done = []
+    for a, b in zip(starts, ends):
+        if not grip[a] or b - a < min_len:
+            continue
+        shapes = [fits[t].shape for t in range(a + settle, b) if fits.get(t) is not None]
+        if len(shapes) < min_len // 2:
+            continue
+        shape = np.median(shapes, axis=0)
+        prior = None
+        for t in range(a + settle, b):
+            fit = fits.get(t)
+            if fit is None or t not in inputs:
+                continue
+            pts, rays = inputs[t]
+            if np.isfinite(pts[[THUMB_TIP, PINKY_TIP]]).all(axis=1).any():
+                prior = None
+                continue
+            start = dataclasses.replace(prior if prior is not None else fit, shape=shape)
+            refit = fit_hand(pts, hand, start, held, rays, centre)
+            if refit is not None:
+                fits[t] = prior = refit
+        done.append((int(a), int(b - 1)))
+    return done
+
+
 def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], hand: str, cfg: TrackingConfig,
                   memory: int, centre: np.ndarray | None = None) -> dict[int, np.ndarray]:
     """Refit the stretches between two full views of a hand (fits on at least full_view_markers
@@ -785,6 +836,10 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                                           rig.t_world_cam).items():
                 grips[hand][t] = bool((touches[hand][t] and shape[0] <= cfg.closed_reach_m)
                                       or shape[0] <= cfg.clenched_reach_m)
+    if fits_wanted and cfg.hold_grasp_shape:
+        for hand in HANDS:
+            grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
+            _hold_grasp_shapes(fits[hand], fit_inputs[hand], grip, hand, cfg, fps, rig.t_world_cam)
     max_gap = max(0, int(round(cfg.max_gap_s * fps)))
     hands: dict[str, HandTrack] = {}
     all_drop: list[tuple[str, int, int]] = []

@@ -43,7 +43,7 @@ from .checkpoint import (CHECKPOINT_FILE, FORMAT, LOSS_PLOT_FILE, SUMMARY_FILE, 
 from .config import PolicyConfig
 from .ema import EMA
 from .errors import PolicyError
-from .factory import make_policy, method_config
+from .factory import make_policy, method_config, split_scale
 from .modeling import DiffusionPolicy
 from .plots import loss_curve_png
 from .seeding import rng, seed_int
@@ -96,8 +96,24 @@ def resolve_config(spec: TaskSpec, method: str | PolicyConfig, profile: str | Tr
         if profile not in spec.training.profiles:
             raise PolicyError(f"task {spec.name}: training.profiles has no {profile!r} "
                               f"(profiles: {sorted(spec.training.profiles)})")
-        return method_config(method, profile, spec.training.profiles[profile], spec.training.seed)
-    return method_config(method, "custom", profile, spec.training.seed)
+        config = method_config(method, profile, spec.training.profiles[profile], spec.training.seed)
+    else:
+        config = method_config(method, "custom", profile, spec.training.seed)
+    return apply_overrides(spec, method, config)
+
+
+def apply_overrides(spec: TaskSpec, method: str, config: PolicyConfig) -> PolicyConfig:
+    """The task file's training.overrides for the method (its base method's first: bidp's apply to
+    bidp_x5), each a dotted PolicyConfig field; a field that does not exist or a value it does not
+    take is an error naming the task file's field."""
+    base, _ = split_scale(method)
+    for key in dict.fromkeys([base, method]):
+        for field, value in spec.training.overrides.get(key, {}).items():
+            try:
+                config = config.with_updates(**{field: value})
+            except (KeyError, TypeError, ValueError) as exc:
+                raise PolicyError(f"task {spec.name}: training.overrides.{key}.{field}: {exc}") from None
+    return config
 
 
 def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyConfig) -> TrainingData:

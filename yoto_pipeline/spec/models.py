@@ -6,7 +6,8 @@ reported with its own field path.
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+import re
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import (BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator,
                       model_validator)
@@ -292,6 +293,19 @@ class Training(Strict):
     seed: int = 0
     methods: list[Identifier] = Field(default_factory=lambda: ["bidp", "dp3", "equibot"], min_length=1)
     profiles: dict[Identifier, TrainingProfile]
+    overrides: dict[Identifier, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="per method, PolicyConfig fields (dotted: 'encoder.frame') set for this task; a method's "
+                    "entry also applies to its scale variants (bidp to bidp_x5)")
+
+    @model_validator(mode="after")
+    def _overrides_name_methods(self) -> "Training":
+        bases = {re.sub(r"_x\d+$", "", m) for m in self.methods} | set(self.methods)
+        unknown = sorted(set(self.overrides) - bases)
+        if unknown:
+            raise ValueError(f"overrides name {unknown}, which training.methods does not list "
+                             f"(methods: {self.methods})")
+        return self
 
     @field_validator("profiles")
     @classmethod
