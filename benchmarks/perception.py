@@ -97,14 +97,14 @@ def score(task, raw, objects, tracks, keyframes, gt: dict) -> dict:
 
 def replay(task, keyframes) -> str:
     """'passed/total' substeps of the sim replay of the keyframes, with the first issue if any."""
+    from yoto_pipeline.proliferate import ProliferationError
     from yoto_pipeline.proliferate.inject import inject
     try:
         motion = inject(task, keyframes, video=False, raise_on_failure=False)
-    except Exception as exc:  # a keyframe set the injection refuses outright
+    except ProliferationError as exc:  # a keyframe set the injection refuses outright
         return f"not injected: {exc}"
     out = f"{motion.substeps_passed}/{len(task.spec.substeps)}"
-    issues = getattr(motion, "issues", None)
-    return out + (f" ({issues[0].describe()[:160]})" if issues else "")
+    return out + (f" ({motion.issues[0].describe()[:160]})" if motion.issues else "")
 
 
 def run(paths: list[Path], work: Path, figures: Path | None, keyframes_limit: int | None,

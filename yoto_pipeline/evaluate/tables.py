@@ -28,7 +28,7 @@ class Table:
     rows: list[list[str]]
 
 
-# a scale-study key or method name: "bidp_x5" (policy.factory.SCALED_METHOD) or "bidp@x5"
+# a scale-study key or method name: "bidp_x5" (spec.models.SCALED_METHOD) or "bidp@x5"
 _SCALED = re.compile(r"^(?P<base>.+?)(?:@|_)(?P<scale>x\d+)$")
 
 

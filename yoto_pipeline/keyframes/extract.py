@@ -498,6 +498,9 @@ def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
         obj = held.pop() if len(held) == 1 else None
         return obj if obj is not None and (rigid_objects is None or obj in rigid_objects) else None
 
+    def offset(k: int) -> np.ndarray:
+        return rows[k]["R"]["pos"] - rows[k]["L"]["pos"]
+
     stretches: list[list[int]] = []
     k = 0
     while k < len(rows):
@@ -515,9 +518,6 @@ def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
     limit = np.radians(cfg.rigid_hold_turn_deg)
     records = []
     for run in stretches:
-        def offset(k: int) -> np.ndarray:
-            return rows[k]["R"]["pos"] - rows[k]["L"]["pos"]
-
         pieces, cur = [], [run[0]]
         for k in run[1:]:
             turn = max(Rotation.from_matrix(rows[cur[0]][h]["R"].T @ rows[k][h]["R"]).magnitude() for h in HANDS)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -551,18 +551,15 @@ def _complete_with_model(measured: np.ndarray, filled: np.ndarray, fits: dict[in
 
 
 def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple], grip: np.ndarray, hand: str,
-                       cfg: TrackingConfig, fps: float, centre: np.ndarray | None = None) -> list[tuple[int, int]]:
+                       cfg: TrackingConfig, fps: float, centre: np.ndarray | None = None) -> None:
     """Refit the frames of every closed run of a hand that lift neither the thumb nor the pinky tip,
     with the articulation held at the run's median (TrackingConfig.hold_grasp_shape); fits are
-    replaced in place where the refit succeeds. Returns the (first, last) frames of the runs."""
-    import dataclasses
-
+    replaced in place where the refit succeeds."""
     settle = int(round(cfg.grasp_shape_settle_s * fps))
     min_len = max(2, int(round(cfg.grasp_shape_min_s * fps)))
-    held = dataclasses.replace(cfg.hand_fit, prior_weight_m=cfg.grasp_shape_weight_m)
+    held = replace(cfg.hand_fit, prior_weight_m=cfg.grasp_shape_weight_m)
     change = np.flatnonzero(np.diff(grip.astype(np.int8))) + 1
     starts, ends = np.concatenate([[0], change]), np.concatenate([change, [len(grip)]])
-    done = []
     for a, b in zip(starts, ends):
         if not grip[a] or b - a < min_len:
             continue
@@ -579,12 +576,10 @@ def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple]
             if np.isfinite(pts[[THUMB_TIP, PINKY_TIP]]).all(axis=1).any():
                 prior = None
                 continue
-            start = dataclasses.replace(prior if prior is not None else fit, shape=shape)
+            start = replace(prior if prior is not None else fit, shape=shape)
             refit = fit_hand(pts, hand, start, held, rays, centre)
             if refit is not None:
                 fits[t] = prior = refit
-        done.append((int(a), int(b - 1)))
-    return done
 
 
 def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], hand: str, cfg: TrackingConfig,

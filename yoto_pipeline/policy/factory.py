@@ -1,10 +1,9 @@
 """Config -> network, and the method registry (names a task spec's training.methods may list)."""
 from __future__ import annotations
 
-import re
 from typing import Callable
 
-from ..spec.models import TrainingProfile
+from ..spec.models import SCALED_METHOD, TrainingProfile
 from .actions import ActionLayout
 from .baselines.dp3.configuration_dp3 import dp3_config
 from .baselines.dp3.modeling_dp3 import DP3Policy
@@ -28,9 +27,7 @@ METHODS: dict[str, ConfigBuilder] = {
 }
 
 
-# "<method>_x<N>": the method trained on the first N geometric transforms of every rollout (the paper's
-# Fig. 6 scale study); N = 0 is the plain, untransformed store
-SCALED_METHOD = re.compile(r"^(?P<base>[a-z][a-z0-9_]*?)_x(?P<n>\d+)$")
+# "<method>_x<N>" (spec.models.SCALED_METHOD): N = 0 is the plain, untransformed store
 
 
 def split_scale(method: str) -> tuple[str, int | None]:

@@ -15,6 +15,9 @@ from pydantic import (BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, 
 from .kinds import KINDS
 
 Identifier = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$", max_length=64)]
+# "<method>_x<N>": a method trained on the first N geometric transforms of every rollout (the paper's
+# Fig. 6 scale study; policy.factory.split_scale)
+SCALED_METHOD = re.compile(r"^(?P<base>[a-z][a-z0-9_]*?)_x(?P<n>\d+)$")
 Vec3 = tuple[float, float, float]
 Range = tuple[float, float]
 Arm = Literal["L", "R"]
@@ -300,7 +303,8 @@ class Training(Strict):
 
     @model_validator(mode="after")
     def _overrides_name_methods(self) -> "Training":
-        bases = {re.sub(r"_x\d+$", "", m) for m in self.methods} | set(self.methods)
+        scaled = [SCALED_METHOD.match(m) for m in self.methods]
+        bases = set(self.methods) | {m.group("base") for m in scaled if m}
         unknown = sorted(set(self.overrides) - bases)
         if unknown:
             raise ValueError(f"overrides name {unknown}, which training.methods does not list "
