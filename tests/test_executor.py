@@ -415,3 +415,44 @@ def test_a_carried_object_dragged_over_the_keypose_object_is_a_collision(scene):
     assert r.method == "planned" and not r.planned_collisions
     assert not any(c.geom1.startswith("block") or c.geom2.startswith("block") for c in r.live_contacts)
     assert np.linalg.norm(data.body("can").xpos[:2] - can[:2]) < 2e-3, "the can was pushed"
+
+
+def _press_from_above(scene, tcp_height_m: float, goals):
+    """Closed fingers lowered over the block onto a TCP height (the tips reach 2 cm below it)."""
+    block = np.array([*scene.poses["block"].xy, 0.0])
+    kfs = [BimanualKeyframe(0, {"L": ArmTarget(down_pose(block + [0, 0, 0.14], 0.0), "closed")}),
+           BimanualKeyframe(1, {"L": ArmTarget(down_pose(block + [0, 0, tcp_height_m], 0.0), "closed", "block", "block")})]
+    data = scene.make_data()
+    result = BimanualExecutor(scene).run(kfs, data, contact_goals=goals)
+    from yoto_pipeline.world.state import gripper_contacts
+    return result, bool(gripper_contacts(scene, data, "L", "block"))
+
+
+def test_a_contact_keyframe_that_stops_short_is_a_guarded_move(scene):
+    from yoto_pipeline.motion.executor import GUARD_TRAVEL_M
+    # the tips stop 5 mm above the 5 cm block's top
+    result, touching = _press_from_above(scene, 0.075, None)
+    assert result.completed, result.summary()
+    assert not touching and not result.keyframes[1].guard_travel_m
+    result, touching = _press_from_above(scene, 0.075, {1: {"L": "block"}})
+    assert result.completed, result.summary()
+    assert touching
+    assert 0.004 <= result.keyframes[1].guard_travel_m["L"] <= 0.008
+    # a part farther than the guard's travel is not searched for further
+    result, touching = _press_from_above(scene, 0.095, {1: {"L": "block"}})
+    assert not touching
+    assert result.keyframes[1].guard_travel_m["L"] == pytest.approx(GUARD_TRAVEL_M)
+    # an arm already touching makes no guarded move
+    result, touching = _press_from_above(scene, 0.068, {1: {"L": "block"}})
+    assert touching and not result.keyframes[1].guard_travel_m
+
+
+def test_contact_goals_come_from_the_substeps_that_ask_for_contact():
+    from yoto_pipeline.world.predicates import contact_goals
+    spec = load_task(Path(__file__).parents[1] / "task_specs" / "open_box.yaml").spec
+    assert contact_goals(spec.substeps) == {2: {"L": "flap_box/flap_long_a", "R": "flap_box/flap_long_b"},
+                                            10: {"L": "flap_box/flap_short_b", "R": "flap_box/flap_short_a"}}
+    spec = load_task(Path(__file__).parents[1] / "task_specs" / "uncover_lid.yaml").spec
+    goals = contact_goals(spec.substeps)
+    assert all(set(v.values()) == {"lidded_box/lid"} for v in goals.values())   # "not contact" is no goal
+    assert len(goals) == 2

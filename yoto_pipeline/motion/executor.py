@@ -29,6 +29,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from ..world import state as world_state
 from ..world.robot import ARMS
 from ..world.runtime import scene_rules
 from .collision import Collision, CollisionChecker
@@ -47,6 +48,13 @@ RULE_EVERY = 10  # physics steps between runtime-rule applications
 HELD_REF_FREE_M = 0.03   # a held object may touch its keypose's object only this close to the move's start / end
 HELD_LINE_TOL_M = 0.01   # a held joint move may leave the straight TCP line by at most this
 HELD_LINE_TOL_RAD = np.radians(10.0)
+# Guarded moves (BimanualExecutor.run's contact_goals): a keyframe that must end touching a part
+# and stops short continues along its move this far at most, in steps of GUARD_STEP_M, dwelling
+# GUARD_DWELL_S after each for the contact to show. 12 mm is what a keypose read from a video can
+# be off where the fingers hide (open_box's short flaps); a part farther than that was not meant.
+GUARD_TRAVEL_M = 0.012
+GUARD_STEP_M = 0.002
+GUARD_DWELL_S = 0.04
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class KeyframeReport:
     planned_collisions: list[Collision] = field(default_factory=list)   # of the executed plan (or the failed one)
     avoided_collisions: list[Collision] = field(default_factory=list)   # of the direct move the planner avoided
     live_contacts: list[Collision] = field(default_factory=list)
+    guard_travel_m: dict[str, float] = field(default_factory=dict)   # a guarded move's travel past the target
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
 
@@ -565,16 +574,72 @@ class BimanualExecutor:
             if (c.geom1, c.geom2) not in seen:
                 report.live_contacts.append(c)
 
+    def _guarded_extension(self, k: int, goals: dict[str, str], q_start, q_cmd, targets, data, report,
+                           allowed, holding, counters, on_frame, frame_every) -> None:
+        """A guarded move: each arm of goals whose gripper does not touch its part on arrival goes
+        on along its move's direction (the approach axis when it hardly moved) in GUARD_STEP_M
+        steps, up to GUARD_TRAVEL_M, until it does -- what a robot with contact sensing does where
+        a keypose from a video stops a few mm short of an edge it must press. targets[a] and
+        q_cmd[a] become where it stopped; report.guard_travel_m records how far it went on."""
+        pending = {a: part for a, part in goals.items()
+                   if not world_state.gripper_contacts(self.scene, data, a, part)}
+        if not pending:
+            return
+        act = self.scene.arm_actuators
+        direction = {}
+        for a in pending:
+            d = targets[a][:3, 3] - self.solvers[a].fk(q_start[a])[:3, 3]
+            n = float(np.linalg.norm(d))
+            direction[a] = d / n if n > 1e-3 else targets[a][:3, 2].copy()
+        goal0 = {a: targets[a].copy() for a in pending}
+        dwell = max(1, int(round(GUARD_DWELL_S / self.dt)))
+        for s in range(1, int(round(GUARD_TRAVEL_M / GUARD_STEP_M)) + 1):
+            moves, reached = {}, {}
+            for a in list(pending):
+                T = goal0[a].copy()
+                T[:3, 3] += direction[a] * GUARD_STEP_M * s
+                rng = np.random.default_rng([self.seed, k, ARMS.index(a), 100 + s])
+                res = self.solvers[a].solve(T, q_seed=q_cmd[a], rng=rng)
+                if not res.success:
+                    pending.pop(a)       # the guard ends where the arm cannot go on
+                    continue
+                moves[a] = plan_joint_trajectory(q_cmd[a], res.q, self.limits)
+                reached[a] = (T, res.q)
+            if not moves:
+                return
+            trajs = synchronize(moves)
+            samples = {a: t.sample(self.dt) for a, t in trajs.items()}
+            for i in range(max(len(v[0]) for v in samples.values())):
+                for a, (_, Q, V) in samples.items():
+                    j = min(i, len(Q) - 1)
+                    data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
+                self._step(data, 1, counters, on_frame, frame_every)
+            for a, (T, q) in reached.items():
+                data.ctrl[act[a]] = q
+                q_cmd[a], targets[a] = q.copy(), T
+                report.guard_travel_m[a] = GUARD_STEP_M * s
+            self._step(data, dwell, counters, on_frame, frame_every)
+            self._monitor(data, report, allowed, holding)
+            for a in list(pending):
+                if world_state.gripper_contacts(self.scene, data, a, pending[a]):
+                    pending.pop(a)
+            if not pending:
+                return
+
     # ------------------------------------------------------------------ the run
     def run(self, keyframes: list[BimanualKeyframe], data: mujoco.MjData | None = None,
             on_keyframe: KeyframeCallback | None = None, on_frame: FrameCallback | None = None,
             frame_every: int = 0, holding: dict[str, str | None] | None = None,
-            flips: dict[str, bool] | None = None) -> ExecutionResult:
+            flips: dict[str, bool] | None = None,
+            contact_goals: dict[int, dict[str, str]] | None = None) -> ExecutionResult:
         """Execute the keyframes on data (default: a fresh initial state). on_keyframe(k, data) is
         called after keyframe k settled; returning True stops the run. on_frame(step, data) is
         called every frame_every physics steps (for videos). holding / flips: the object each arm
         already holds and the jaw half-turn it holds it with, when data is a state in the middle of
-        a sequence (ExecutionResult.final_holding / final_flips of the run before)."""
+        a sequence (ExecutionResult.final_holding / final_flips of the run before).
+        contact_goals: keyframe index -> arm -> the object or part its gripper must touch at the
+        end of that keyframe (world.predicates.contact_goals); an arm that arrives short of it
+        makes a guarded move (_guarded_extension)."""
         scene, m = self.scene, self.scene.model
         if data is None:
             data = scene.make_data()
@@ -710,6 +775,10 @@ class BimanualExecutor:
             for a, q in plan.q_goal.items():
                 data.ctrl[act[a]] = q
                 q_cmd[a] = q.copy()
+            goals = {a: part for a, part in (contact_goals or {}).get(k, {}).items() if a in targets}
+            if goals:
+                self._guarded_extension(k, goals, q_start, q_cmd, targets, data, report, allowed, holding,
+                                        counters, on_frame, frame_every)
             # --- gripper actions
             closing = [a for a, t in kf.targets.items() if t.grip == "closed" and grip_state[a] == "open"]
             opening = [a for a, t in kf.targets.items() if t.grip == "open" and grip_state[a] == "closed"]

@@ -42,7 +42,7 @@ from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
 from ..oracle import teaching_instances
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
-from ..world.predicates import SubstepTracker, score_substeps
+from ..world.predicates import SubstepTracker, contact_goals, score_substeps
 from ..world.render import SceneRenderer
 from ..world.robot import ARMS, mount_transform
 from ..world.scene import Scene, build_scene
@@ -348,7 +348,8 @@ def execute_scored(task: LoadedTask, scene: Scene, keyframes: list[BimanualKeyfr
                    executor: BimanualExecutor | None = None) -> tuple[ExecutionResult, list[SubstepReport]]:
     """Execute a keyframe sequence and score every substep at its end keyframe, CALVIN-style (the
     run stops at the first failed substep), as the oracle does. on_keyframe(k, data) is called
-    after keyframe k settled, before scoring."""
+    after keyframe k settled, before scoring. A keyframe that ends a contact substep is a guarded
+    move (BimanualExecutor.run's contact_goals)."""
     spec = task.spec
     tracker = SubstepTracker(scene, data)
     executor = executor or BimanualExecutor(scene)
@@ -369,7 +370,8 @@ def execute_scored(task: LoadedTask, scene: Scene, keyframes: list[BimanualKeyfr
                 return True
         return False
 
-    result = executor.run(keyframes, data, on_keyframe=_on_keyframe, on_frame=on_frame, frame_every=frame_every)
+    result = executor.run(keyframes, data, on_keyframe=_on_keyframe, on_frame=on_frame, frame_every=frame_every,
+                          contact_goals=contact_goals(spec.substeps))
     reason = "; ".join(str(f) for f in result.failures[:2]) or (
         "stopped after an earlier substep failed" if result.stopped_by_callback else "not reached")
     subs = [outcomes.get(i) or SubstepReport(name=s.name, end_keyframe=s.end_keyframe, passed=False,

@@ -26,7 +26,7 @@ from .state import StateError
 if TYPE_CHECKING:
     from .scene import Scene
 
-__all__ = ["PredicateResult", "SubstepTracker", "SubstepScore", "score_substeps", "substep_mask",
+__all__ = ["PredicateResult", "contact_goals", "SubstepTracker", "SubstepScore", "score_substeps", "substep_mask",
            "StateError"]
 
 
@@ -42,6 +42,24 @@ class PredicateResult:
 class SubstepScore(NamedTuple):
     passed_count: int      # substeps completed in order: each counts only if all earlier ones passed
     average_length: float  # this trial's contribution to the CALVIN average length (= passed_count)
+
+
+def contact_goals(substeps) -> dict[int, dict[str, str]]:
+    """Per keyframe index (0-based) and arm, the object or part the arm's gripper must touch when
+    that keyframe ends a substep: the substep's success asks for contact (directly or inside an
+    "all"; a contact under "not" asks for the opposite and is skipped)."""
+    out: dict[int, dict[str, str]] = {}
+
+    def visit(p, k: int) -> None:
+        if isinstance(p, ContactPredicate):
+            out.setdefault(k, {})[p.arm] = p.object
+        elif isinstance(p, AllPredicate):
+            for q in p.of:
+                visit(q, k)
+
+    for sub in substeps:
+        visit(sub.success, sub.end_keyframe - 1)
+    return out
 
 
 def score_substeps(results: Sequence[bool]) -> SubstepScore:
