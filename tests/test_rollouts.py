@@ -69,6 +69,43 @@ def test_keypose_edit_is_the_rigid_object_motion_with_rotation(lid_motion):
     assert np.degrees(np.arccos(np.clip(z_src @ z_new, -1, 1))) == pytest.approx(25.0, abs=1e-6)
 
 
+def test_a_carried_bottle_pours_from_where_the_teaching_poured_whatever_its_height():
+    """Perception's keyframes (no named frames) of pour_water: the bottle is grasped by its body
+    frame (the nearest), so a shorter bottle held as high above its footprint holds its mouth
+    nearer the hand. The pour is a keypose at work on the mug: its working frame is the bottle's
+    mouth, and on the 18 cm juice bottle the edit lifts the hand along the tilted bottle so that
+    the mouth lands where the 20 cm teaching bottle's did (moved with the grasp frame); the mug,
+    brought to the bottle held up, follows the bottle's body."""
+    pour = load_task(SPECS / "pour_water.yaml")
+    bare = reference_keyframes(pour).model_copy(update={"diagnostics": {}})
+    motion = inject(pour, bare, None, video=False)
+    assert motion.passed, motion.summary()
+    kp = motion.keyposes
+    assert (kp[7]["L"].anchor, kp[7]["L"].working_frame, kp[7]["L"].grasp_keyframe) == \
+        ("water_bottle/body", "water_bottle/mouth", 4)
+    assert kp[6]["R"].anchor == "water_bottle/body"
+    assert all(kp[k]["L"].working_frame is None for k in (4, 5, 9, 10))   # the grasp, the lift, the release
+    src = motion.world_poses()
+    teach_frames = scene_frames(build_scene(pour, motion.instances))
+    same = edit_keyposes(motion, frame_edits(motion, teach_frames))
+    assert np.allclose(same, src, atol=1e-9)                             # the teaching's instance: no change
+    short = scene_frames(build_scene(pour, {**motion.instances, "water_bottle": "juice_bottle"}))
+    edits = frame_edits(motion, short)
+    edited = edit_keyposes(motion, edits)
+    mouth_src = teach_frames["water_bottle/mouth"][:3, 3]
+    mouth_new = short["water_bottle/mouth"][:3, 3]
+    assert mouth_src[2] - mouth_new[2] == pytest.approx(0.02, abs=1e-3)
+    carried_src = src[7, 0] @ np.linalg.inv(src[4, 0])         # the bottle's motion from its grasp to the pour
+    carried_new = edited[7, 0] @ np.linalg.inv(edited[4, 0])
+    at_pour_src = (carried_src @ np.append(mouth_src, 1.0))[:3]
+    at_pour_new = (carried_new @ np.append(mouth_new, 1.0))[:3]
+    assert np.allclose(at_pour_new, (edits["water_bottle/body"] @ np.append(at_pour_src, 1.0))[:3], atol=1e-9)
+    # the rigid edit alone would have left the mouth 2 cm short along the bottle
+    rigid = (edits["water_bottle/body"] @ src[7, 0]) @ np.linalg.inv(edited[4, 0])
+    assert np.linalg.norm((rigid @ np.append(mouth_new, 1.0))[:3] - at_pour_new) == pytest.approx(0.02, abs=1e-3)
+    assert np.allclose(edited[7, 0, :3, :3], src[7, 0, :3, :3], atol=1e-9)   # the tilt itself is kept
+
+
 def test_rollout_records_a_verified_demonstration(lid_motion, tmp_path):
     key = "g0__storage_box"     # another cell of the grid and another (wider, taller) instance
     res = run_rollout(LID, lid_motion, key, tmp_path / "a")

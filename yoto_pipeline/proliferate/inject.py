@@ -40,6 +40,7 @@ from ..keyframes.model import Keyframes
 from ..motion.executor import BimanualExecutor, ExecutionResult
 from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
 from ..oracle import teaching_instances
+from ..spec.kinds import KINDS
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
 from ..world.predicates import SubstepTracker, contact_goals, score_substeps
@@ -57,6 +58,8 @@ WORLD = "world"
 CALIBRATION_MISMATCH_M = 1e-3
 # A carried object's keypose this much below the grasp's height counts as setting it down (anchor_frames).
 GRASP_HEIGHT_TOL_M = 0.005
+# A carried object's frame this near another object's frames is at work on it (carry_levers).
+INTERACTION_M = 0.15
 
 Mat4 = list[list[float]]
 
@@ -83,6 +86,10 @@ class InjectedKeypose(_Model):
     tied_object: str | None
     held_object: str | None
     anchor: str = Field(description="frame the keypose moves with when objects move ('world': none)")
+    working_frame: str | None = Field(None, description="frame of the carried object that must land where "
+                                      "the teaching's did when the instance changes (inject.carry_levers)")
+    grasp_keyframe: int | None = Field(None, description="keyframe where the arm grasped what it carries "
+                                       "(with working_frame)")
     T_world: Mat4 = Field(description="TCP pose, world frame")
     T_base: Mat4 = Field(description="TCP pose in the arm's base frame")
     q: list[float] | None = Field(None, description="joint solution the replay commanded (rad)")
@@ -229,7 +236,7 @@ def camera_to_world(keyframes: Keyframes, T_world_camera: np.ndarray) -> tuple[n
 
 
 def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.ndarray],
-                  object_names: list[str], where: str = "") -> list[dict[str, str]]:
+                  object_names: list[str], where: str = "", rigid: set[str] = frozenset()) -> list[dict[str, str]]:
     """Per keyframe and arm, the frame the keypose moves with when objects move or change instance.
 
     The keypose's tie is its tied_object, else the object it holds (a pose without either stays
@@ -241,7 +248,10 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
       as the grasp does (a taller bottle is held out as high above its grasp as the teaching's);
     - otherwise (approaching, grasping, pressing, setting a carried object down lower than it was
       grasped) the frame of the tied object nearest to the TCP in the keyframes' scene: a grasp
-      follows the part it closes on, a put-down the place on the table it returns to.
+      follows the part it closes on, a put-down the place on the table it returns to. A rigid
+      object (of `rigid`, no joints: its frames move together) the other arm carries at that
+      keyframe has its frames where the carry took them (a mug brought to a bottle held up follows
+      the bottle's body, not the mouth it stood nearer to on the table).
     """
     given = keyframes.diagnostics.get("tied_frames") if isinstance(keyframes.diagnostics, dict) else None
     if given is not None and len(given) != keyframes.count:
@@ -249,6 +259,7 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
                                  f"{keyframes.count} keyframes", reason="invalid_keyframes")
     # arm -> (object, frame, TCP height) of the grasp it holds
     grasp: dict[str, tuple[str, str, float] | None] = {a: None for a in ARMS}
+    carries = carried_motions(keyframes, poses)
     out = []
     for k, kf in enumerate(keyframes.keyframes):
         row = {}
@@ -268,13 +279,86 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
                   and p[2] >= grasp[a][2] - GRASP_HEIGHT_TOL_M):
                 frame = grasp[a][1]
             else:
+                other = ARMS[1 - i]
+                c = carries[k][other]
+                moved = c[1] if c is not None and c[0] == tie and tie in rigid else np.eye(4)
                 cands = [f for f in frames if f.split("/", 1)[0] == tie]
-                frame = min(cands, key=lambda f: (float(np.linalg.norm(frames[f][:3, 3] - p)), f))
+                frame = min(cands, key=lambda f: (float(np.linalg.norm((moved @ frames[f])[:3, 3] - p)), f))
             row[a] = frame
             if kp.grip == "closed" and kp.held_object is None and tie is not None:
                 grasp[a] = (tie, frame, float(p[2]))   # closing on the object now
             elif kp.grip == "open":
                 grasp[a] = None
+        out.append(row)
+    return out
+
+
+def carried_motions(keyframes: Keyframes, poses: np.ndarray) -> list[dict[str, tuple[str, np.ndarray, int] | None]]:
+    """Per keyframe and arm, (object, M, grasp keyframe) while the arm carries an object: the
+    object it closed on at the grasp keyframe g (the keypose that closes with a tie and nothing
+    held) and still holds; M = P_k . P_g^-1 carries that object's initial frames (world) to where
+    the grasp has taken them at keyframe k. None when the arm carries nothing."""
+    state: dict[str, tuple[str, int] | None] = {a: None for a in ARMS}
+    out = []
+    for k, kf in enumerate(keyframes.keyframes):
+        row: dict[str, tuple[str, np.ndarray, int] | None] = {}
+        for i, a in enumerate(ARMS):
+            kp = kf.poses[a]
+            tie = kp.tied_object or kp.held_object
+            if kp.grip == "closed" and kp.held_object is None and tie is not None:
+                state[a] = (tie, k)
+            elif kp.grip == "open":
+                state[a] = None
+            cur = state[a]
+            if cur is not None and (k == cur[1] or kp.held_object == cur[0]):
+                row[a] = (cur[0], poses[k, i] @ np.linalg.inv(poses[cur[1], i]), cur[1])
+            else:
+                row[a] = None
+        out.append(row)
+    return out
+
+
+def carry_levers(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.ndarray],
+                 anchors: list[dict[str, str]], rigid: set[str]) -> list[dict[str, tuple[str, int] | None]]:
+    """Per keyframe and arm, (working frame, grasp keyframe) of a carried keypose at work on
+    another object, else None.
+
+    A carried keypose moves with the frame the object was grasped by (anchor_frames), which keeps
+    the grasp's hold but not the object's reach: a bottle 2 cm shorter, grasped as high above its
+    footprint, holds its mouth 2 cm nearer the hand, and pours beside the mug. Where the carried
+    object's frame nearest to another object's frames (carried ones where their carry took them)
+    is within INTERACTION_M of them, that frame is the working frame: in a rollout with another
+    instance the keypose is shifted so that the working frame lands where the teaching's did
+    (rollout.edit_keyposes). Only rigid objects (no joints: their frames move together), only
+    keyposes that keep their grasp frame and close the gripper (a release sets the object down
+    on its footprint, not its working end)."""
+    carries = carried_motions(keyframes, poses)
+    out = []
+    for k, kf in enumerate(keyframes.keyframes):
+        row: dict[str, tuple[str, int] | None] = {}
+        for i, a in enumerate(ARMS):
+            row[a] = None
+            c = carries[k][a]
+            kp = kf.poses[a]
+            if c is None or k == c[2] or kp.grip != "closed" or c[0] not in rigid:
+                continue
+            obj, M, g = c
+            if anchors[k][a] != anchors[g][a]:
+                continue
+            own = {f: (M @ T)[:3, 3] for f, T in frames.items() if f.split("/", 1)[0] == obj}
+            others = []
+            for f, T in frames.items():
+                o = f.split("/", 1)[0]
+                if f == WORLD or o == obj:
+                    continue
+                oc = carries[k][ARMS[1 - i]]
+                others.append(((oc[1] @ T) if oc is not None and oc[0] == o else T)[:3, 3])
+            if not own or not others:
+                continue
+            dist = {f: min(float(np.linalg.norm(p - q)) for q in others) for f, p in own.items()}
+            work = min(dist, key=lambda f: (dist[f], f))
+            if dist[work] <= INTERACTION_M and work != anchors[k][a]:
+                row[a] = (work, g)
         out.append(row)
     return out
 
@@ -428,8 +512,11 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
 
     scene = build_scene(task, chosen)
     frames = scene_frames(scene)
-    anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where)
-    used = sorted({f for row in anchors for f in row.values() if f != WORLD})
+    rigid = {o.name for o in spec.objects if not KINDS[o.kind].joints}
+    anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where, rigid)
+    levers = carry_levers(keyframes, poses, frames, anchors, rigid)
+    used = sorted({f for row in anchors for f in row.values() if f != WORLD}
+                  | {lv[0] for row in levers for lv in row.values() if lv is not None})
     executor = BimanualExecutor(scene)
     home_q = scene.home_q
     home_tcp = {a: executor.solvers[a].fk(home_q[a]) for a in ARMS}
@@ -468,6 +555,8 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
             row[a] = InjectedKeypose(
                 keyframe=k, arm=a, moved=kp.moved, executed=k in split[a], grip=kp.grip,
                 tied_object=kp.tied_object, held_object=kp.held_object, anchor=anchors[k][a],
+                working_frame=levers[k][a][0] if levers[k][a] else None,
+                grasp_keyframe=levers[k][a][1] if levers[k][a] else None,
                 T_world=mat(poses[k, i]), T_base=mat(np.linalg.inv(T_wb[a]) @ poses[k, i]),
                 q=None if q is None else [float(round(v, 10)) for v in q],
                 jaw_flipped=bool(getattr(rep, "jaw_flipped", {}).get(a, False)) if rep is not None else False,
@@ -512,5 +601,5 @@ def bimanual(poses: np.ndarray, keyframes: Keyframes, anchors: list[dict[str, st
 
 
 __all__ = ["InjectedKeypose", "InjectedMotion", "KeyposeIssue", "SubstepReport", "VideoRecorder", "anchor_frames",
-           "anchor_object", "bimanual", "camera_to_world", "execute_scored", "execution_issues", "inject", "reach_issues",
+           "anchor_object", "carried_motions", "carry_levers", "bimanual", "camera_to_world", "execute_scored", "execution_issues", "inject", "reach_issues",
            "split_by_mask", "REPORT_FILE", "VIDEO_FILE", "SCHEMA", "WORLD"]

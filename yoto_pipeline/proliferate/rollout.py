@@ -251,11 +251,25 @@ def frame_edits(injected: InjectedMotion, frames_new: dict[str, np.ndarray]) -> 
 
 
 def edit_keyposes(injected: InjectedMotion, edits: dict[str, np.ndarray]) -> np.ndarray:
-    """(K, 2, 4, 4): every keypose carried by its anchor's transform."""
-    P = injected.world_poses().copy()
+    """(K, 2, 4, 4): every keypose carried by its anchor's transform E_g = T_g_new . T_g_src^-1.
+
+    A carried keypose with a working frame f (inject.carry_levers) is also shifted by the change
+    of the lever from f to the grasp frame g between the instances: the object, carried as it was
+    grasped (P_k . P_grasp^-1), is moved by E_f^-1 . E_g in its grasp-time pose, so that f lands
+    at E_g . T_f(k) -- where the teaching's working end was, moved with the grasp frame:
+    P_k' = E_g . P_k . P_grasp^-1 . E_f^-1 . E_g . P_grasp. With the teaching's instance (or any
+    rigid move of it) E_f = E_g and this is E_g . P_k."""
+    src = injected.world_poses()
+    P = src.copy()
     for k, kp in enumerate(injected.keyposes):
         for i, a in enumerate(ARMS):
-            P[k, i] = edits[kp[a].anchor] @ P[k, i]
+            E = edits[kp[a].anchor]
+            if kp[a].working_frame is not None and kp[a].grasp_keyframe is not None:
+                G = src[kp[a].grasp_keyframe, i]
+                lever = np.linalg.inv(edits[kp[a].working_frame]) @ E
+                P[k, i] = E @ src[k, i] @ np.linalg.inv(G) @ lever @ G
+            else:
+                P[k, i] = E @ src[k, i]
     return P
 
 
