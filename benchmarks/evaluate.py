@@ -48,7 +48,7 @@ class TeachingPlan:
         grip = np.array([[kp[a].grip == "closed" for a in ARMS] for kp in motion.keyposes])
         self.paired = np.stack([poses_to_actions(P[:, i], grip[:, i]) for i in range(2)], axis=1)
 
-    def plan(self, cloud, state, seed=0):
+    def plan(self, cloud, state, seed=0, labels=None):
         from yoto_pipeline.policy.inference import PolicyPlan
         return PolicyPlan(self.paired, {}, self.paired, "keyframes", "paired")
 
