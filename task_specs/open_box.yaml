@@ -201,12 +201,18 @@ evaluation:
 
 training:
   seed: 0
+  # The flick needs the fingers on the flap's edge along its whole arc, to about a millimetre (the
+  # teaching's keyposes with 2 mm of noise open all four flaps in 1 of 6 trials): BiDP's frame turns
+  # with the box's cloud (plan error on the cpu profile's training episodes 3.0 mm with it, 4.6 mm
+  # without, at 40 epochs), and the cpu profile trains 120 epochs (1.0 mm; benchmarks/policy_frame.py)
+  overrides:
+    bidp: {encoder.frame: object}
   profiles:
     quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
             eval_trials_per_combination: 1}
     paper: {epochs: 1000, batch_size: 64, augmentation_multiplier: 100, num_points: 1024}
     # the largest profile this 2-core machine trains and evaluates for every method in minutes per task
-    cpu: {epochs: 40, batch_size: 32, learning_rate: 1.0e-3, augmentation_multiplier: 25, num_points: 512,
+    cpu: {epochs: 120, batch_size: 32, learning_rate: 1.0e-3, augmentation_multiplier: 25, num_points: 512,
           max_rollouts: 24, eval_trials_per_combination: 1}
 
 schedule: {cron: "0 2 * * 5", timezone: UTC}
