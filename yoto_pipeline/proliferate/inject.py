@@ -346,13 +346,9 @@ def carry_levers(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.n
             if anchors[k][a] != anchors[g][a]:
                 continue
             own = {f: (M @ T)[:3, 3] for f, T in frames.items() if f.split("/", 1)[0] == obj}
-            others = []
-            for f, T in frames.items():
-                o = f.split("/", 1)[0]
-                if f == WORLD or o == obj:
-                    continue
-                oc = carries[k][ARMS[1 - i]]
-                others.append(((oc[1] @ T) if oc is not None and oc[0] == o else T)[:3, 3])
+            oc = carries[k][ARMS[1 - i]]            # what the other arm carries, where it took it
+            others = [((oc[1] @ T) if oc is not None and oc[0] == f.split("/", 1)[0] else T)[:3, 3]
+                      for f, T in frames.items() if f != WORLD and f.split("/", 1)[0] != obj]
             if not own or not others:
                 continue
             dist = {f: min(float(np.linalg.norm(p - q)) for q in others) for f, p in own.items()}
@@ -601,5 +597,5 @@ def bimanual(poses: np.ndarray, keyframes: Keyframes, anchors: list[dict[str, st
 
 
 __all__ = ["InjectedKeypose", "InjectedMotion", "KeyposeIssue", "SubstepReport", "VideoRecorder", "anchor_frames",
-           "anchor_object", "carried_motions", "carry_levers", "bimanual", "camera_to_world", "execute_scored", "execution_issues", "inject", "reach_issues",
-           "split_by_mask", "REPORT_FILE", "VIDEO_FILE", "SCHEMA", "WORLD"]
+           "anchor_object", "bimanual", "camera_to_world", "carried_motions", "carry_levers", "execute_scored",
+           "execution_issues", "inject", "reach_issues", "split_by_mask", "REPORT_FILE", "VIDEO_FILE", "SCHEMA", "WORLD"]
