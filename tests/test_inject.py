@@ -13,7 +13,7 @@ from yoto_pipeline.proliferate.inject import (REPORT_FILE, VIDEO_FILE, InjectedM
                                               camera_to_world, inject, split_by_mask)
 from yoto_pipeline.proliferate.reference import reference_keyframes
 from yoto_pipeline.spec import load_task
-from yoto_pipeline.motion.keyposes import scene_frames, teaching_keyframes
+from yoto_pipeline.motion.keyposes import rigid_objects, scene_frames, teaching_keyframes
 from yoto_pipeline.world.camera import calibration
 from yoto_pipeline.world.robot import mount_transform
 from yoto_pipeline.world.scene import build_scene
@@ -102,9 +102,14 @@ def test_anchor_frames_without_named_frames():
         ref = reference_keyframes(task)
         b = ref.model_copy(update={"diagnostics": {}})
         p, _ = camera_to_world(b, calibration(task.workcell.camera).T_world_camera)
-        got = anchor_frames(b, p, scene_frames(build_scene(task)), [obj])
+        scene_t = build_scene(task)
+        got = anchor_frames(b, p, scene_frames(scene_t), [obj], rigid=rigid_objects(scene_t))
         for k, frame in checks.items():
             assert got[k]["L"] == frame == ref.diagnostics["tied_frames"][k]["L"], (task.name, k)
+    # the lid the other hand also carries is a part of the box, not the whole box: the put-down still
+    # goes to the box's foot (a box and its loose lid are no rigid object)
+    assert "lidded_box" not in rigid_objects(build_scene(LID))
+    assert rigid_objects(build_scene(DRAWER)) == {"item"}
     with pytest.raises(ProliferationError, match="not an object of the task"):
         frames_wrong = list(bare.keyframes)
         p = frames_wrong[0].poses["R"].model_copy(update={"tied_object": "nonexistent"})

@@ -98,6 +98,15 @@ def frame_names(spec: TaskSpec) -> list[str]:
     return [f"{o.name}/{f}" for o in spec.objects for f in KINDS[o.kind].frames]
 
 
+def rigid_objects(scene) -> set[str]:
+    """The objects whose frames all sit on one body: what moves one of their frames moves them all
+    (a bottle, a mug; not a drawer's cabinet and tray, a box and its loose lid)."""
+    bodies: dict[str, set[int]] = {}
+    for name in frame_names(scene.task.spec):
+        bodies.setdefault(name.split("/", 1)[0], set()).add(int(scene.model.site(name).bodyid[0]))
+    return {o for o, b in bodies.items() if len(b) == 1}
+
+
 def scene_frames(scene, data: mujoco.MjData | None = None) -> dict[str, np.ndarray]:
     """World poses (4x4) of every object frame site, in `data` or in a fresh initial state."""
     if data is None:
@@ -197,4 +206,4 @@ def held_objects(keyframes: list[BimanualKeyframe]) -> list[dict[str, str | None
 
 __all__ = ["ArmTarget", "BimanualKeyframe", "Grip", "keypose_rotation", "keypose_in_ref", "frame_key",
            "ref_object", "frame_names", "scene_frames", "keyframes_from_frames", "teaching_keyframes",
-           "object_local_frames", "keyframes_from_object_poses", "pose2d_matrix", "held_objects"]
+           "object_local_frames", "keyframes_from_object_poses", "pose2d_matrix", "held_objects", "rigid_objects"]

@@ -38,9 +38,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..artifacts import atomic_write_text
 from ..keyframes.model import Keyframes
 from ..motion.executor import BimanualExecutor, ExecutionResult
-from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
+from ..motion.keyposes import ArmTarget, BimanualKeyframe, rigid_objects, scene_frames
 from ..oracle import teaching_instances
-from ..spec.kinds import KINDS
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
 from ..world.predicates import SubstepTracker, contact_goals, score_substeps
@@ -249,9 +248,9 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
     - otherwise (approaching, grasping, pressing, setting a carried object down lower than it was
       grasped) the frame of the tied object nearest to the TCP in the keyframes' scene: a grasp
       follows the part it closes on, a put-down the place on the table it returns to. A rigid
-      object (of `rigid`, no joints: its frames move together) the other arm carries at that
-      keyframe has its frames where the carry took them (a mug brought to a bottle held up follows
-      the bottle's body, not the mouth it stood nearer to on the table).
+      object (of `rigid`, its frames on one body: motion.keyposes.rigid_objects) that the other arm
+      carries at that keyframe has its frames where the carry took them (a mug brought to a bottle
+      held up follows the bottle's body, not the mouth it stood nearer to on the table).
     """
     given = keyframes.diagnostics.get("tied_frames") if isinstance(keyframes.diagnostics, dict) else None
     if given is not None and len(given) != keyframes.count:
@@ -329,7 +328,7 @@ def carry_levers(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.n
     object's frame nearest to another object's frames (carried ones where their carry took them)
     is within INTERACTION_M of them, that frame is the working frame: in a rollout with another
     instance the keypose is shifted so that the working frame lands where the teaching's did
-    (rollout.edit_keyposes). Only rigid objects (no joints: their frames move together), only
+    (rollout.edit_keyposes). Only rigid objects (frames on one body: they move together), only
     keyposes that keep their grasp frame and close the gripper (a release sets the object down
     on its footprint, not its working end)."""
     carries = carried_motions(keyframes, poses)
@@ -508,7 +507,7 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
 
     scene = build_scene(task, chosen)
     frames = scene_frames(scene)
-    rigid = {o.name for o in spec.objects if not KINDS[o.kind].joints}
+    rigid = rigid_objects(scene)
     anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where, rigid)
     levers = carry_levers(keyframes, poses, frames, anchors, rigid)
     used = sorted({f for row in anchors for f in row.values() if f != WORLD}
