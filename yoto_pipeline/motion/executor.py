@@ -565,6 +565,20 @@ class BimanualExecutor:
             if frames and counters["steps"] % frame_every == 0:
                 on_frame(counters["steps"], data)
 
+    def _follow(self, segment: dict, data: mujoco.MjData, counters: dict, on_frame: FrameCallback | None,
+                frame_every: int, monitor: Callable[[], None] | None = None) -> None:
+        """The arms' servos follow one segment (arm -> trajectory) step by step, with velocity
+        feed-forward; monitor() every monitor_every steps."""
+        act = self.scene.arm_actuators
+        samples = {a: t.sample(self.dt) for a, t in segment.items()}
+        for i in range(max(len(v[0]) for v in samples.values())):
+            for a, (_, Q, V) in samples.items():
+                j = min(i, len(Q) - 1)
+                data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
+            self._step(data, 1, counters, on_frame, frame_every)
+            if monitor is not None and self.monitor_every and i % self.monitor_every == self.monitor_every - 1:
+                monitor()
+
     def _monitor(self, data, report: KeyframeReport, allowed, holding) -> None:
         """Record unintended arm contacts of the live state (called every monitor_every steps)."""
         if not self.monitor_every:
@@ -607,13 +621,7 @@ class BimanualExecutor:
                 reached[a] = (T, res.q)
             if not moves:
                 return
-            trajs = synchronize(moves)
-            samples = {a: t.sample(self.dt) for a, t in trajs.items()}
-            for i in range(max(len(v[0]) for v in samples.values())):
-                for a, (_, Q, V) in samples.items():
-                    j = min(i, len(Q) - 1)
-                    data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
-                self._step(data, 1, counters, on_frame, frame_every)
+            self._follow(synchronize(moves), data, counters, on_frame, frame_every)
             for a, (T, q) in reached.items():
                 data.ctrl[act[a]] = q
                 q_cmd[a], targets[a] = q.copy(), T
@@ -763,15 +771,8 @@ class BimanualExecutor:
                     break
             # --- follow the plan
             for seg in plan.segments:
-                samples = {a: t.sample(self.dt) for a, t in seg.items()}
-                n = max(len(s[0]) for s in samples.values())
-                for i in range(n):
-                    for a, (_, Q, V) in samples.items():
-                        j = min(i, len(Q) - 1)
-                        data.ctrl[act[a]] = Q[j] + self.ff_gain * V[j]
-                    self._step(data, 1, counters, on_frame, frame_every)
-                    if self.monitor_every and i % self.monitor_every == self.monitor_every - 1:
-                        self._monitor(data, report, allowed, holding)
+                self._follow(seg, data, counters, on_frame, frame_every,
+                             lambda: self._monitor(data, report, allowed, holding))
             for a, q in plan.q_goal.items():
                 data.ctrl[act[a]] = q
                 q_cmd[a] = q.copy()

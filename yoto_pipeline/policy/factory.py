@@ -27,11 +27,9 @@ METHODS: dict[str, ConfigBuilder] = {
 }
 
 
-# "<method>_x<N>" (spec.models.SCALED_METHOD): N = 0 is the plain, untransformed store
-
-
 def split_scale(method: str) -> tuple[str, int | None]:
-    """'bidp_x5' -> ('bidp', 5); a name without a scale suffix -> (name, None)."""
+    """'bidp_x5' -> ('bidp', 5) (spec.models.SCALED_METHOD; x0 is the plain, untransformed store);
+    a name without a scale suffix -> (name, None)."""
     m = SCALED_METHOD.match(method)
     if m and m.group("base") in METHODS:
         return m.group("base"), int(m.group("n"))

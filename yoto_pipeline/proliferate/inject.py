@@ -235,7 +235,8 @@ def camera_to_world(keyframes: Keyframes, T_world_camera: np.ndarray) -> tuple[n
 
 
 def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.ndarray],
-                  object_names: list[str], where: str = "", rigid: set[str] = frozenset()) -> list[dict[str, str]]:
+                  object_names: list[str], where: str = "", rigid: set[str] = frozenset(),
+                  carries: list[dict] | None = None) -> list[dict[str, str]]:
     """Per keyframe and arm, the frame the keypose moves with when objects move or change instance.
 
     The keypose's tie is its tied_object, else the object it holds (a pose without either stays
@@ -251,15 +252,14 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
       object (of `rigid`, its frames on one body: motion.keyposes.rigid_objects) that the other arm
       carries at that keyframe has its frames where the carry took them (a mug brought to a bottle
       held up follows the bottle's body, not the mouth it stood nearer to on the table).
+    carries: carried_motions(keyframes, poses), when the caller has it already.
     """
     given = keyframes.diagnostics.get("tied_frames") if isinstance(keyframes.diagnostics, dict) else None
     if given is not None and len(given) != keyframes.count:
         raise ProliferationError(f"{where}: diagnostics.tied_frames has {len(given)} entries for "
                                  f"{keyframes.count} keyframes", reason="invalid_keyframes")
-    # arm -> (object, frame, TCP height) of the grasp it holds
-    grasp: dict[str, tuple[str, str, float] | None] = {a: None for a in ARMS}
-    carries = carried_motions(keyframes, poses)
-    out = []
+    carries = carried_motions(keyframes, poses) if carries is None else carries
+    out: list[dict[str, str]] = []
     for k, kf in enumerate(keyframes.keyframes):
         row = {}
         for i, a in enumerate(ARMS):
@@ -270,13 +270,14 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
                                          f"({object_names})", keyframe=k, arm=a, reason="unknown_object")
             p = poses[k, i, :3, 3]
             named = given[k].get(a) if given is not None else None
+            carry = carries[k][a]          # (object, motion, grasp keyframe) of what the arm carries
             if tie is None:
                 frame = WORLD
             elif named is not None and (named == WORLD or (named.split("/", 1)[0] == tie and named in frames)):
                 frame = named
-            elif (grasp[a] is not None and grasp[a][0] == tie and kp.held_object == tie
-                  and p[2] >= grasp[a][2] - GRASP_HEIGHT_TOL_M):
-                frame = grasp[a][1]
+            elif (carry is not None and carry[0] == tie and kp.held_object == tie
+                  and p[2] >= poses[carry[2], i, 2, 3] - GRASP_HEIGHT_TOL_M):
+                frame = out[carry[2]][a]     # the frame it grasped it by
             else:
                 other = ARMS[1 - i]
                 c = carries[k][other]
@@ -284,10 +285,6 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
                 cands = [f for f in frames if f.split("/", 1)[0] == tie]
                 frame = min(cands, key=lambda f: (float(np.linalg.norm((moved @ frames[f])[:3, 3] - p)), f))
             row[a] = frame
-            if kp.grip == "closed" and kp.held_object is None and tie is not None:
-                grasp[a] = (tie, frame, float(p[2]))   # closing on the object now
-            elif kp.grip == "open":
-                grasp[a] = None
         out.append(row)
     return out
 
@@ -295,8 +292,9 @@ def anchor_frames(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.
 def carried_motions(keyframes: Keyframes, poses: np.ndarray) -> list[dict[str, tuple[str, np.ndarray, int] | None]]:
     """Per keyframe and arm, (object, M, grasp keyframe) while the arm carries an object: the
     object it closed on at the grasp keyframe g (the keypose that closes with a tie and nothing
-    held) and still holds; M = P_k . P_g^-1 carries that object's initial frames (world) to where
-    the grasp has taken them at keyframe k. None when the arm carries nothing."""
+    held) and still holds, up to the keyframe that opens on it (the arm arrives carrying it);
+    M = P_k . P_g^-1 carries that object's initial frames (world) to where the grasp has taken
+    them at keyframe k. None when the arm carries nothing."""
     state: dict[str, tuple[str, int] | None] = {a: None for a in ARMS}
     out = []
     for k, kf in enumerate(keyframes.keyframes):
@@ -306,19 +304,20 @@ def carried_motions(keyframes: Keyframes, poses: np.ndarray) -> list[dict[str, t
             tie = kp.tied_object or kp.held_object
             if kp.grip == "closed" and kp.held_object is None and tie is not None:
                 state[a] = (tie, k)
-            elif kp.grip == "open":
-                state[a] = None
             cur = state[a]
             if cur is not None and (k == cur[1] or kp.held_object == cur[0]):
                 row[a] = (cur[0], poses[k, i] @ np.linalg.inv(poses[cur[1], i]), cur[1])
             else:
                 row[a] = None
+            if kp.grip == "open":
+                state[a] = None
         out.append(row)
     return out
 
 
 def carry_levers(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.ndarray],
-                 anchors: list[dict[str, str]], rigid: set[str]) -> list[dict[str, tuple[str, int] | None]]:
+                 anchors: list[dict[str, str]], rigid: set[str],
+                 carries: list[dict] | None = None) -> list[dict[str, tuple[str, int] | None]]:
     """Per keyframe and arm, (working frame, grasp keyframe) of a carried keypose at work on
     another object, else None.
 
@@ -330,8 +329,9 @@ def carry_levers(keyframes: Keyframes, poses: np.ndarray, frames: dict[str, np.n
     instance the keypose is shifted so that the working frame lands where the teaching's did
     (rollout.edit_keyposes). Only rigid objects (frames on one body: they move together), only
     keyposes that keep their grasp frame and close the gripper (a release sets the object down
-    on its footprint, not its working end)."""
-    carries = carried_motions(keyframes, poses)
+    on its footprint, not its working end). carries: carried_motions(keyframes, poses), when the
+    caller has it already."""
+    carries = carried_motions(keyframes, poses) if carries is None else carries
     out = []
     for k, kf in enumerate(keyframes.keyframes):
         row: dict[str, tuple[str, int] | None] = {}
@@ -508,8 +508,9 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
     scene = build_scene(task, chosen)
     frames = scene_frames(scene)
     rigid = rigid_objects(scene)
-    anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where, rigid)
-    levers = carry_levers(keyframes, poses, frames, anchors, rigid)
+    carries = carried_motions(keyframes, poses)
+    anchors = anchor_frames(keyframes, poses, frames, [o.name for o in spec.objects], where, rigid, carries)
+    levers = carry_levers(keyframes, poses, frames, anchors, rigid, carries)
     used = sorted({f for row in anchors for f in row.values() if f != WORLD}
                   | {lv[0] for row in levers for lv in row.values() if lv is not None})
     executor = BimanualExecutor(scene)
