@@ -171,3 +171,29 @@ def test_depth_weighting_keeps_a_marker_biased_along_its_ray_from_turning_the_ha
         angles.append(ang)
     plain_deg, weighted_deg = np.array(angles).sum(axis=0)
     assert worse == 0 and weighted_deg < 0.75 * plain_deg, angles
+
+
+def test_cut_markers_weigh_less_than_whole_ones():
+    """A marker blob cut by an occluder (low detector quality) is lifted off by its shifted
+    centroid: with the markers' quality given, it pulls the fit less than the whole markers do;
+    markers at full quality are fitted exactly as without one."""
+    rng = np.random.default_rng(11)
+    plain_err, weighted_err = [], []
+    for seed in range(10):
+        R, t, shape = _pose(seed)
+        true = glove.marker_layout(shape, "R") @ R.T + t
+        prior = fit_hand(true + rng.normal(0, 0.0005, (6, 3)), "R")   # the frame before, all seen
+        pts = true + rng.normal(0, 0.0005, (6, 3))
+        pts[[1, 5]] = np.nan                                       # thumb and pinky hidden
+        off = rng.normal(size=3)
+        pts[3] = true[3] + 0.009 * off / np.linalg.norm(off)       # the middle tip cut: 9 mm off
+        quality = np.array([0.95, 0.0, 0.9, 0.1, 0.9, 0.0])
+        plain, weighted = fit_hand(pts, "R", prior), fit_hand(pts, "R", prior, quality=quality)
+        assert plain is not None and weighted is not None, f"seed {seed}: no fit"
+        plain_err.append(np.linalg.norm(plain.position - t))
+        weighted_err.append(np.linalg.norm(weighted.position - t))
+    assert np.median(weighted_err) < 0.6 * np.median(plain_err), (weighted_err, plain_err)
+    R, t, shape = _pose(2)
+    whole = glove.marker_layout(shape, "R") @ R.T + t + rng.normal(0, 0.001, (6, 3))
+    a, b = fit_hand(whole, "R"), fit_hand(whole, "R", quality=np.full(6, 0.9))
+    np.testing.assert_allclose(a.position, b.position, atol=1e-12)

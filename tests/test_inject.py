@@ -9,8 +9,10 @@ import pytest
 
 from yoto_pipeline.keyframes.model import Keyframes, vec_tuple
 from yoto_pipeline.proliferate import ProliferationError
+from yoto_pipeline.motion.executor import BimanualExecutor
 from yoto_pipeline.proliferate.inject import (REPORT_FILE, VIDEO_FILE, InjectedMotion, anchor_frames,
-                                              camera_to_world, inject, split_by_mask)
+                                              camera_to_world, inject, raise_above_table, reach_issues,
+                                              split_by_mask)
 from yoto_pipeline.proliferate.reference import reference_keyframes
 from yoto_pipeline.spec import load_task
 from yoto_pipeline.motion.keyposes import rigid_objects, scene_frames, teaching_keyframes
@@ -155,6 +157,32 @@ def test_colliding_keypose_names_keyframe_arm_and_reason():
     first = motion.issues[0]
     assert (first.stage, first.keyframe, first.arm, first.reason) == ("replay", 0, "L", "collision")
     assert "table" in first.detail
+
+
+def test_a_grasp_a_millimetre_into_the_table_is_raised_above_it():
+    """reorient_pen's grasp of the pen lying on the table leaves the fingers 1 mm above it; read
+    1.5 mm lower from a video, the fingers would touch the table: the keypose is raised until they
+    clear it by TABLE_CLEARANCE_M, and the replay passes. 20 cm through the table is no
+    perception error: it stays, and the replay reports the collision (the test above)."""
+    pen = load_task(SPECS / "reorient_pen.yaml")
+    low = _with_pose(reference_keyframes(pen), 1, "L", (0.0, 0.0, -0.0015))
+    scene = build_scene(pen)
+    poses, _ = camera_to_world(low, calibration(pen.workcell.camera).T_world_camera)
+    split, _ = split_by_mask([tuple(m) for m in low.motion_mask], pen.spec.synchronous)
+    z_before = poses[:, :, 2, 3].copy()
+    _, solved = reach_issues(BimanualExecutor(scene), poses, split, scene.home_q)
+    raised = raise_above_table(scene, poses, split, solved)
+    assert [r[:2] for r in raised] == [[1, "L"]] and 1.2 < raised[0][2] < 1.8, raised
+    lift = poses[:, :, 2, 3] - z_before
+    assert lift[1, 0] == pytest.approx(raised[0][2] / 1e3, abs=1e-6) and np.count_nonzero(lift) == 1
+    motion = inject(pen, low, None, video=False)
+    assert motion.passed and motion.diagnostics["raised_above_table"] == raised
+    deep = _with_pose(reference_keyframes(LID), 0, "L", (0.0, 0.0, -0.2))
+    poses, _ = camera_to_world(deep, calibration(LID.workcell.camera).T_world_camera)
+    split, _ = split_by_mask([tuple(m) for m in deep.motion_mask], LID.spec.synchronous)
+    scene = build_scene(LID)
+    _, solved = reach_issues(BimanualExecutor(scene), poses, split, scene.home_q)
+    assert raise_above_table(scene, poses, split, solved) == []
 
 
 def test_keyframe_count_mismatch_is_refused():

@@ -8,7 +8,9 @@ Heuristics, all on the tracked hands (never on the task's teaching block):
    min_peak_rad_s, and moves the hand by more than noise (the pose medians before and after
    differ by step_z standard errors and min_step_m, or turn by min_step_deg); a run with a deep
    speed minimum inside is split there. A motion departs and arrives where a(t) crosses
-   arrival_ratio x its peak: the arrival frame is a keyframe of that hand.
+   arrival_ratio x its peak; then both are refined by a minimum-jerk fit to the whole move
+   (refine_arrival: a threshold finds a slow move's arrival early and one the fingers' closing
+   blurs late). The arrival frame is a keyframe of that hand.
 2. Gripper-state changes (debounced) belong to the keyframe whose pause they fall in, shortly
    precede, or shortly follow while the next motion sets in (nearer to it than to the next arrival),
    if no other keyframe lies between; a change while the hand moves belongs to the
@@ -76,6 +78,10 @@ class ExtractionConfig:
     hidden_gap_s: float = 0.2          # half the transition excluded around a candidate step
     valley_ratio: float = 0.25         # a speed minimum below this fraction of both peaks splits a motion
     arrival_ratio: float = 0.1         # a motion has arrived once its activity falls below this x its peak
+    refine_arrivals: bool = True       # then departure and arrival from a minimum-jerk fit to the move,
+    arrival_search_s: float = 0.4      # within this of the threshold crossings
+    arrival_lead_s: float = 0.05       # the fit starts this long before the departure crossing
+    arrival_min_fraction: float = 0.6  # and lasts at least this fraction of the crossings' span
     pose_window_s: float = 0.4         # keypose averaging and step windows (within the pauses)
     grip_min_run_s: float = 0.35       # shorter open/closed runs are flicker
     grip_settle_s: float = 0.3         # a motion starting this soon after a grip change...
@@ -132,6 +138,8 @@ class HandMotion:
     noise_rad: float           # per-axis jitter of the rotation (rad)
     activity: np.ndarray       # (T,) max(speed / floor_speed, angular / floor_angular)
     grip: np.ndarray           # (T,) 0/1 debounced
+    oriented: np.ndarray | None = None  # (T,) observed on at least three lifted markers: two fix the
+                                        # position but leave the roll about their line free
 
     def rotation(self, f: int) -> np.ndarray:
         return Rotation.from_quat(self.quat[f]).as_matrix()
@@ -225,10 +233,12 @@ def hand_motion(track: Any, fps: float, hand: str, cfg: ExtractionConfig = Extra
               if kp is not None and np.ndim(kp) == 3 and len(kp) == n else None)
     if lifted is not None and lifted.any():
         observed = valid & (lifted >= cfg.min_observed_markers)
+        oriented = valid & (lifted >= max(3, cfg.min_observed_markers))
     else:   # a track without its markers (a pose stream only): every valid frame counts
         observed = valid.copy()
+        oriented = valid.copy()
     return HandMotion(hand, valid, observed, pos, q, raw_pos, raw_q, med_pos, med_q, speed, angular, floor_v, floor_w,
-                      noise_m, noise_rad, activity, grip)
+                      noise_m, noise_rad, activity, grip, oriented)
 
 
 # --------------------------------------------------------------------------- motion segments
@@ -391,6 +401,85 @@ def _fit_step(movers: list[HandMotion], a: int, b: int, fps: float) -> tuple[int
             if sse < best[0]:
                 best = (sse, end - T, end)
     return best[1], best[2]
+
+
+def _rotvec_from(q0: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """Rotation vectors of quats relative to q0 (radians): along a slerp from q0 they scale with
+    the interpolation parameter, as the position does along a straight move."""
+    return (Rotation.from_quat(q0).inv() * Rotation.from_quat(quats)).as_rotvec()
+
+
+def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, fps: float,
+                   cfg: ExtractionConfig = ExtractionConfig()) -> Motion:
+    """The motion's departure and arrival from a minimum-jerk fit to the whole movement (position
+    and rotation of every mover over [lo, hi)), in place of the frames where the activity crosses
+    a fraction of its peak. Human point-to-point moves follow a minimum-jerk profile closely
+    (Flash and Hogan 1985). A threshold on the speed finds a long, slow move's arrival early (its
+    speed tail is below the threshold for several frames), and the tracker's jitter once the
+    fingers close or open at arrival (the fitted centre shifts by 5-20 mm for a few frames) makes
+    it late; a fit to the whole profile is set by the move itself. Each mover's residuals are in
+    units of its own jitter; positions and rotations are the glitch-filtered (median) ones."""
+    reach = max(2, int(round(cfg.arrival_search_s * fps)))
+    # a minimum-jerk move's speed exceeds a tenth of its peak over 83% of its duration, and the
+    # smoothing widens that: a fit much shorter than the crossings is a fit to a tracking swing
+    min_len = max(2, int(round(cfg.min_motion_s * fps)), int(cfg.arrival_min_fraction * (motion.end - motion.start)))
+    t = np.arange(lo, hi)
+    tracks = _move_tracks(movers, t, motion.start)
+    if not tracks:
+        return motion
+    ends = range(max(lo + min_len, motion.end - reach), min(hi - 1, motion.end + reach) + 1)
+    pairs = [(start, end) for end in ends
+             for start in range(max(lo, motion.start - reach), min(end - min_len, motion.start + reach) + 1)]
+    if not pairs:
+        return motion
+    sse = np.zeros((len(pairs), len(tracks)))
+    for i, (start, end) in enumerate(pairs):
+        s = _minimum_jerk((t - start) / (end - start))
+        X = np.column_stack([1 - s, s])
+        for j, (keep, Y) in enumerate(tracks):
+            sse[i, j] = _sse(X, keep, Y)
+    # the movers are weighed by how well a minimum-jerk move explains each on its own here (its
+    # residual variance at its own best timing): a hand tracked from two markers whose fit swings
+    # by centimetres has less say than a clean one
+    local_var = sse.min(axis=0) / np.array([max(1, int(keep.sum())) for keep, _ in tracks]) + 1e-9
+    best = pairs[int(np.argmin((sse / local_var).sum(axis=1)))]
+    return Motion(int(best[0]), int(best[1]), motion.peak)
+
+
+def refine_arrivals(motions: list[Motion], movers: list[HandMotion], n: int, fps: float,
+                    cfg: ExtractionConfig = ExtractionConfig()) -> list[Motion]:
+    """refine_arrival on each motion, over the frames from the previous motion's arrival to the
+    next one's departure (at most pose_window_s + arrival_search_s beyond its own ends)."""
+    pad = int(round((cfg.pose_window_s + cfg.arrival_search_s) * fps))
+    ordered = sorted(motions, key=lambda m: m.start)
+    out: list[Motion] = []
+    for i, mo in enumerate(ordered):
+        lo = max(out[-1].end if out else 0, mo.start - int(round(cfg.arrival_lead_s * fps)))
+        hi = min(ordered[i + 1].start if i + 1 < len(ordered) else n, mo.end + pad)
+        out.append(refine_arrival(movers, mo, lo, hi, fps, cfg) if hi - lo > 6 else mo)
+    return out
+
+
+def _move_tracks(movers: list[HandMotion], t: np.ndarray, ref: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per mover over frames t: (frames kept, values in units of its jitter) of its position (on
+    the observed frames), then of its rotation relative to frame ref (on the frames observed by
+    three or more markers), where six frames or more are kept."""
+    tracks = []
+    for m in movers:
+        keep = m.observed[t]
+        if keep.sum() < 6:
+            continue
+        tracks.append((keep, m.med_position[t] / m.noise_m))
+        turn = m.oriented[t] if m.oriented is not None else keep
+        if turn.sum() >= 6:
+            tracks.append((turn, _rotvec_from(m.med_quat[ref], m.med_quat[t]) / m.noise_rad))
+    return tracks
+
+
+def _sse(X: np.ndarray, keep: np.ndarray, Y: np.ndarray) -> float:
+    """Residual sum of squares of the least-squares fit of Y by X over the kept rows."""
+    coef, *_ = np.linalg.lstsq(X[keep], Y[keep], rcond=None)
+    return float(((X[keep] @ coef - Y[keep]) ** 2).sum())
 
 
 def hidden_steps(movers: list[HandMotion], motions: list[Motion], n: int, fps: float,
@@ -707,6 +796,8 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
         movers = [motions["L"], motions["R"]]
         segs["LR"] = drop_grip_settling(motion_segments(joint, fps, cfg, movers=movers, together=True), movers,
                                         fps, cfg)
+        if cfg.refine_arrivals:
+            segs["LR"] = refine_arrivals(segs["LR"], movers, n, fps, cfg)
         if cfg.hidden_steps:
             segs["LR"] = sorted(segs["LR"] + hidden_steps(movers, segs["LR"], n, fps, cfg), key=lambda m: m.end)
         cands = [_Candidate(s.end, "LR", ["pause"]) for s in segs["LR"]]
@@ -715,6 +806,8 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
         for h in HANDS:
             segs[h] = drop_grip_settling(motion_segments(motions[h].activity, fps, cfg, movers=[motions[h]]),
                                          [motions[h]], fps, cfg)
+            if cfg.refine_arrivals:
+                segs[h] = refine_arrivals(segs[h], [motions[h]], n, fps, cfg)
 
             cands += [_Candidate(s.end, h, ["pause"]) for s in segs[h]]
         cands.sort(key=lambda c: (c.frame, c.arms))

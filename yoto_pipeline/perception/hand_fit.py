@@ -42,9 +42,20 @@ class HandFitConfig:
     max_rms_m: float = 0.006         # a fit whose inlier residual is worse is rejected
     outlier_m: float = 0.012         # a marker this far from the fitted model is dropped and the fit redone
     max_iterations: int = 25
+    step_tol_m: float = 1e-6         # converged once a step moves the hand less than this
+    step_tol_rad: float = 1e-5       # and turns it less than this
     depth_weight: float = 1.0        # a lifted marker's error along its viewing ray counts this much (with
                                      # the camera centre given): stereo depth is the least precise axis
     max_outliers: int = 2            # wrong stereo matches dropped at most, keeping >= min_markers
+    # With the markers' detection quality given (the detector's confidence: 1 for a whole round blob,
+    # lower as an occluder cuts it), a lifted marker's error counts quality / full_quality (at most
+    # 1, at least min_quality_weight). A cut blob's centroid differs between the two views, so stereo
+    # lifts it off by 12-30 mm (pour_water: the fingertips curled round the mug's handle, quality
+    # 0.2-0.3) while the whole wrist blob beside them is within a millimetre; unweighted, the fit
+    # follows the three cut tips and then drops the wrist as the outlier. Weighing down every marker
+    # below quality 0.8 loses open_box's dip into the gap (the hands' wobble there fills the pause).
+    full_quality: float = 0.4
+    min_quality_weight: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -173,14 +184,18 @@ class _RayTable:
 
 
 def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: _RayTable | None,
-               ray_used: np.ndarray, depth: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+               ray_used: np.ndarray, depth: tuple[np.ndarray, float] | None = None,
+               weight: np.ndarray | None = None) -> np.ndarray:
     """(n, k) residuals of n model marker sets (n, 6, 3): 3D differences of the lifted markers (their
     component along the viewing ray scaled by the depth weight, where depth = ((6, 3) unit viewing
-    directions, weight) is given), then the ray equations of the seen-only ones."""
+    directions, weight) is given; each scaled by the marker's weight, (6,), where given), then the
+    ray equations of the seen-only ones."""
     d = M[:, used] - pts[used]
     if depth is not None:
         u = depth[0][used]
         d = d - (1.0 - depth[1]) * np.einsum("nkj,kj->nk", d, u)[..., None] * u
+    if weight is not None:
+        d = d * weight[used][:, None]
     r = d.reshape(len(M), -1)
     if rays is None or not ray_used.any():
         return r
@@ -193,7 +208,7 @@ def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: _RayTable
 
 def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_shape: np.ndarray,
            cfg: HandFitConfig, rays: _RayTable | None = None, ray_used: np.ndarray | None = None,
-           depth: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float]:
+           depth: tuple[np.ndarray, float] | None = None, weight: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with Huber weights (IRLS) and the articulation projected into its bounds;
     returns (parameters, robust cost). A few dozen 9x9 solves: far cheaper than a generic solver."""
     x = x0.copy()
@@ -209,7 +224,7 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
         return np.sqrt(np.bincount(groups, weights=r ** 2, minlength=n_groups))
 
     def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
-        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used, depth)[0]
+        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used, depth, weight)[0]
         g = per_group(r)
         k = cfg.loss_scale_m
         huber = np.where(g <= k, 0.5 * g ** 2, k * (g - 0.5 * k))
@@ -219,7 +234,7 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
     cost, r = cost_of(x)
     for _ in range(cfg.max_iterations):
         step = _STEP * np.maximum(1.0, np.abs(x))
-        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used, depth)
+        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used, depth, weight)
         J = ((R[1:] - R[0]) / step[:, None]).T                                   # (k, 9)
         w = np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_group(r), 1e-12))[groups]
         H = J.T @ (w[:, None] * J)
@@ -236,7 +251,7 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
                 x, cost, r, lam, improved = cand, c_cost, c_r, max(lam / 5, 1e-9), True
                 break
             lam *= 10
-        if not improved or np.abs(dx[3:6]).max() < 1e-6 and np.abs(dx[:3]).max() < 1e-5:
+        if not improved or np.abs(dx[3:6]).max() < cfg.step_tol_m and np.abs(dx[:3]).max() < cfg.step_tol_rad:
             break
     return x, cost
 
@@ -284,6 +299,13 @@ def _perpendicular(v: np.ndarray) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
+def _marker_errors(model: np.ndarray, pts: np.ndarray, used: np.ndarray, weight: np.ndarray | None) -> np.ndarray:
+    """(6,) each lifted marker's distance from the model, scaled by its weight where given (the
+    outlier and fit-quality tests judge a cut marker by what the fit asked of it)."""
+    err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
+    return err if weight is None else err * weight
+
+
 def _ray_errors(model: np.ndarray, rays: _RayTable, ray_used: np.ndarray) -> np.ndarray:
     """(k,) lateral error (m) of every ray of the table (0 for the rays not used)."""
     out = np.zeros(len(rays))
@@ -295,7 +317,7 @@ def _ray_errors(model: np.ndarray, rays: _RayTable, ray_used: np.ndarray) -> np.
 
 def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
              config: HandFitConfig | None = None, rays: Rays | Sequence[Rays] | None = None,
-             camera_centre: np.ndarray | None = None) -> HandFit | None:
+             camera_centre: np.ndarray | None = None, quality: np.ndarray | None = None) -> HandFit | None:
     """Fit the glove model to (6, 3) world markers (NaN where not lifted) and, optionally, the rays
     of markers seen in one view only (the left view's, the right view's: one Rays per camera);
     None when fewer than min_markers are lifted or no fit explains them. With a prior (the previous
@@ -303,7 +325,8 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
     it may then rest on min_lifted_with_rays lifted markers and the rays of others (min_markers in
     all); with a prior, one or two lifted markers and no ray, the prior is carried onto them
     (carry_fit). camera_centre: the (left) camera's centre in the world, for the depth weighting of
-    the lifted markers (depth_weight)."""
+    the lifted markers (depth_weight). quality: (6,) the markers' detection quality in [0, 1], which
+    weighs each lifted marker's error (full_quality, min_quality_weight)."""
     cfg = config or HandFitConfig()
     pts = np.asarray(points, float)
     used = np.isfinite(pts).all(axis=1)
@@ -317,6 +340,10 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
         u = np.where(used[:, None], pts, 0.0) - np.asarray(camera_centre, float)
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
         depth = (u, float(cfg.depth_weight))
+    weight = None
+    if quality is not None and cfg.full_quality > 0:
+        q = np.nan_to_num(np.asarray(quality, float), nan=cfg.full_quality)
+        weight = np.clip(q / cfg.full_quality, cfg.min_quality_weight, 1.0)
 
     def enough() -> bool:
         if used.sum() >= cfg.min_markers:
@@ -335,14 +362,14 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
             x0 = x0.copy()
             x0[6:9] = np.clip(x0[6:9], SHAPE_LO, SHAPE_HI)
             ref_shape = prior.shape if prior is not None else x0[6:9]
-            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg, table, ray_used, depth)
+            x, cost = _solve(pts, used, hand, x0, ref_shape, cfg, table, ray_used, depth, weight)
             if best is None or cost < best[1]:
                 best = (x, cost)
-            err = np.linalg.norm(_model(best[0], hand) - np.where(used[:, None], pts, 0.0), axis=1)
+            err = _marker_errors(_model(best[0], hand), pts, used, weight)
             if prior_params is not None and np.sqrt(np.mean(err[used] ** 2)) <= cfg.max_rms_m:
                 break   # the previous frame's fit was a good start: no need for the generic ones
         model = _model(best[0], hand)
-        err = np.linalg.norm(model - np.where(used[:, None], pts, 0.0), axis=1)
+        err = _marker_errors(model, pts, used, weight)
         ray_err = _ray_errors(model, table, ray_used)
         if drops < cfg.max_outliers and (ray_used & (ray_err > cfg.outlier_m)).any():
             ray_used = ray_used & ~(ray_err == ray_err[ray_used].max())

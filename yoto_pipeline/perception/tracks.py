@@ -572,12 +572,12 @@ def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple]
             fit = fits.get(t)
             if fit is None or t not in inputs:
                 continue
-            pts, rays = inputs[t]
+            pts, rays, quality = inputs[t]
             if np.isfinite(pts[[THUMB_TIP, PINKY_TIP]]).all(axis=1).any():
                 prior = None
                 continue
             start = replace(prior if prior is not None else fit, shape=shape)
-            refit = fit_hand(pts, hand, start, held, rays, centre)
+            refit = fit_hand(pts, hand, start, held, rays, centre, quality)
             if refit is not None:
                 fits[t] = prior = refit
 
@@ -613,8 +613,8 @@ def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], han
                 prior = None
             fit = None
             if t in inputs and prior is not None:
-                pts, rays = inputs[t]
-                fit = fit_hand(pts, hand, prior, hf, rays, centre)
+                pts, rays, quality = inputs[t]
+                fit = fit_hand(pts, hand, prior, hf, rays, centre, quality)
             if t in fits:
                 fits[t] = fit
             if fit is not None:
@@ -648,7 +648,7 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
     fits_wanted = getattr(det_backend, "marker_model", None) == "glove"  # its keypoints follow glove.marker_layout
     fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
-    fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays)
+    fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays, quality)
     last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
     last_fit_frame = {h: -10 ** 9 for h in HANDS}
     fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
@@ -774,10 +774,10 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                     ideal = rig.undistort(r_uv[ok_r], "right")
                     uv_r[ok_r] = (np.column_stack([ideal, np.ones(len(ideal))]) @ K_right_inv.T)[:, :2]
                     rays = (rays or []) + [Rays(uv_r, cam_R_right, cam_t_right)]
-                fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit, rays, rig.t_world_cam)
+                fit = fit_hand(lifted[hand], hand, prior, cfg.hand_fit, rays, rig.t_world_cam, d.confidence)
             fits[hand][f] = fit
             if fits_wanted:
-                fit_inputs[hand][f] = (lifted[hand], rays)
+                fit_inputs[hand][f] = (lifted[hand], rays, d.confidence.copy())
             if fit is not None:
                 last_fit[hand], last_fit_frame[hand] = fit, f
                 now = np.where((seen3 & fit.used)[:, None], lifted[hand], fit.markers)
