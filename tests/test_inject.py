@@ -10,14 +10,15 @@ import pytest
 from yoto_pipeline.keyframes.model import Keyframes, vec_tuple
 from yoto_pipeline.proliferate import ProliferationError
 from yoto_pipeline.motion.executor import BimanualExecutor
+from yoto_pipeline.motion.keyposes import ArmTarget, BimanualKeyframe
+from yoto_pipeline.motion.table_clearance import TABLE_CLEARANCE_M, TableClearance, keep_above_table
 from yoto_pipeline.proliferate.inject import (REPORT_FILE, VIDEO_FILE, InjectedMotion, anchor_frames,
-                                              camera_to_world, inject, raise_above_table, reach_issues,
-                                              split_by_mask)
+                                              camera_to_world, inject, split_by_mask)
 from yoto_pipeline.proliferate.reference import reference_keyframes
 from yoto_pipeline.spec import load_task
 from yoto_pipeline.motion.keyposes import rigid_objects, scene_frames, teaching_keyframes
 from yoto_pipeline.world.camera import calibration
-from yoto_pipeline.world.robot import mount_transform
+from yoto_pipeline.world.robot import ARMS, mount_transform
 from yoto_pipeline.world.scene import build_scene
 
 SPECS = Path(__file__).resolve().parents[1] / "task_specs"
@@ -161,28 +162,35 @@ def test_colliding_keypose_names_keyframe_arm_and_reason():
 
 def test_a_grasp_a_millimetre_into_the_table_is_raised_above_it():
     """reorient_pen's grasp of the pen lying on the table leaves the fingers 1 mm above it; read
-    1.5 mm lower from a video, the fingers would touch the table: the keypose is raised until they
-    clear it by TABLE_CLEARANCE_M, and the replay passes. 20 cm through the table is no
-    perception error: it stays, and the replay reports the collision (the test above)."""
+    1.5 mm lower from a video, they would touch it: the keypose is raised until the gripper clears
+    the table by TABLE_CLEARANCE_M, the injected motion records the raised keypose, and the replay
+    passes. 20 cm through the table is no perception error: it stays, and the replay reports the
+    collision (the test above)."""
     pen = load_task(SPECS / "reorient_pen.yaml")
     low = _with_pose(reference_keyframes(pen), 1, "L", (0.0, 0.0, -0.0015))
     scene = build_scene(pen)
+    executor = BimanualExecutor(scene)
+    clearance = TableClearance(scene)
     poses, _ = camera_to_world(low, calibration(pen.workcell.camera).T_world_camera)
     split, _ = split_by_mask([tuple(m) for m in low.motion_mask], pen.spec.synchronous)
-    z_before = poses[:, :, 2, 3].copy()
-    _, solved = reach_issues(BimanualExecutor(scene), poses, split, scene.home_q)
-    raised = raise_above_table(scene, poses, split, solved)
-    assert [r[:2] for r in raised] == [[1, "L"]] and 1.2 < raised[0][2] < 1.8, raised
-    lift = poses[:, :, 2, 3] - z_before
-    assert lift[1, 0] == pytest.approx(raised[0][2] / 1e3, abs=1e-6) and np.count_nonzero(lift) == 1
+    seq = [BimanualKeyframe(k, {a: ArmTarget(poses[k, i], low.keyframes[k].poses[a].grip)
+                                for i, a in enumerate(ARMS) if k in split[a]}) for k in range(low.count)]
+    out, raised = keep_above_table(executor, seq, scene.home_q, clearance=clearance)
+    assert [r[1] for r in raised if r[0] == 1] == ["L"]
+    up = dict((r[0], r[2]) for r in raised if r[1] == "L")[1]
+    assert 2.2 < up < 2.8, raised                     # from 0.5 mm into the table to 2 mm above it
+    res, _, _ = executor.solve_target(1, "L", out[1].targets["L"].pose, scene.home_q["L"])
+    assert clearance.gap("L", res.q, 0.01) == pytest.approx(TABLE_CLEARANCE_M, abs=2e-4)
+    np.testing.assert_allclose(out[1].targets["L"].pose[:3, :3], seq[1].targets["L"].pose[:3, :3])
     motion = inject(pen, low, None, video=False)
-    assert motion.passed and motion.diagnostics["raised_above_table"] == raised
+    assert motion.passed and [1, "L"] in [r[:2] for r in motion.diagnostics["raised_above_table"]]
+    z = np.array(motion.keyposes[1]["L"].T_world)[2, 3]
+    assert z == pytest.approx(poses[1, 0, 2, 3] + up / 1e3, abs=1e-6)
     deep = _with_pose(reference_keyframes(LID), 0, "L", (0.0, 0.0, -0.2))
-    poses, _ = camera_to_world(deep, calibration(LID.workcell.camera).T_world_camera)
-    split, _ = split_by_mask([tuple(m) for m in deep.motion_mask], LID.spec.synchronous)
     scene = build_scene(LID)
-    _, solved = reach_issues(BimanualExecutor(scene), poses, split, scene.home_q)
-    assert raise_above_table(scene, poses, split, solved) == []
+    poses, _ = camera_to_world(deep, calibration(LID.workcell.camera).T_world_camera)
+    seq = [BimanualKeyframe(0, {"L": ArmTarget(poses[0, 0], "open")})]
+    assert keep_above_table(BimanualExecutor(scene), seq, scene.home_q)[1] == []
 
 
 def test_keyframe_count_mismatch_is_refused():

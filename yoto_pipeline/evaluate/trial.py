@@ -16,7 +16,9 @@ run_trial(task, injected, policy, trial) follows the auto-rollout's code path
    BimanualExecutor, Eq. 2 split -- an arm executes only the keyframes the injected motion gives
    it), scoring every substep at its end keyframe CALVIN-style (the run stops at the first failed
    substep). A dense plan ((H, 2, 7), DP3 and Table III's dense rows) runs as waypoints on the same
-   executor, its substeps scored in order after every waypoint (dense.py).
+   executor, its substeps scored in order after every waypoint (dense.py). Either way a target
+   whose gripper would touch the table is raised until it clears it (motion.table_clearance), as
+   the injection and the rollouts do: the same virtual floor for every method.
 
 Which object each executed keypose refers to (the contacts the executor's collision checks accept
 as intended: fingers on the object being grasped) is the injected motion's anchor at that keyframe
@@ -33,7 +35,9 @@ import numpy as np
 from ..dataset.pointcloud import grouped_fps
 from ..dataset.writer import poses_to_states
 from ..motion.errors import MotionError
+from ..motion.executor import BimanualExecutor
 from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
+from ..motion.table_clearance import keep_above_table
 from ..perception.errors import PerceptionError
 from ..policy.errors import PolicyError
 from ..policy.inference import LoadedPolicy, PolicyPlan
@@ -150,8 +154,11 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
         video(0, data)   # the start, so that a trial whose first move is refused still shows its scene
     try:
         scored = execute_dense_scored if plan.kind == "dense" else execute_scored
+        executor = BimanualExecutor(scene)
+        keyframes, _ = keep_above_table(executor, keyframes, {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS})
         result, substeps = scored(task, scene, keyframes, data, on_frame=rec.on_frame if video else None,
-                                  frame_every=dense_every if video else 0, on_keyframe=rec.on_keyframe)
+                                  frame_every=dense_every if video else 0, on_keyframe=rec.on_keyframe,
+                                  executor=executor)
     except MotionError as exc:
         k = exc.keyframe
         sub = next((s.name for s in spec.substeps if k is None or s.end_keyframe - 1 >= k), sub_names[-1])

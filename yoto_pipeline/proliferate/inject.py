@@ -13,9 +13,9 @@ reference of reference.py) and
    later rollout or augmentation moves the keypose with;
 4. checks reachability: IK of every keypose each arm executes, chained from the previous
    solution; every unreachable keypose is reported (keyframe index, arm, reason) and the replay
-   is not started; a keypose whose gripper would reach into the table is raised until it clears
-   it (raise_above_table);
-5. replays the whole sequence in simulation (motion.executor: IK branches, ruckig, collision
+   is not started;
+5. raises a keypose whose gripper would touch the table until it clears it (a millimetre or so of
+   perception error: motion.table_clearance), and replays the whole sequence in simulation (motion.executor: IK branches, ruckig, collision
    checks along every move, friction grasps) at the teaching placement, scoring every substep at
    its end keyframe CALVIN-style (world.predicates); an execution failure (collision, IK,
    trajectory) names its keyframe index, arm and reason, a failed substep its end keyframe;
@@ -40,6 +40,7 @@ from ..artifacts import atomic_write_text
 from ..keyframes.model import Keyframes
 from ..motion.executor import BimanualExecutor, ExecutionResult
 from ..motion.keyposes import ArmTarget, BimanualKeyframe, rigid_objects, scene_frames
+from ..motion.table_clearance import keep_above_table
 from ..oracle import teaching_instances
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
@@ -60,10 +61,6 @@ CALIBRATION_MISMATCH_M = 1e-3
 GRASP_HEIGHT_TOL_M = 0.005
 # A carried object's frame this near another object's frames is at work on it (carry_levers).
 INTERACTION_M = 0.15
-# A keypose's gripper is kept this far above the table, by raising it at most this much
-# (raise_above_table; a keypose deeper in the table is wrong, and the replay reports it).
-TABLE_CLEARANCE_M = 0.001
-MAX_TABLE_RAISE_M = 0.005
 
 Mat4 = list[list[float]]
 
@@ -383,41 +380,6 @@ def reach_issues(executor: BimanualExecutor, poses: np.ndarray, split: dict[str,
     return issues, solved
 
 
-def raise_above_table(scene: Scene, poses: np.ndarray, split: dict[str, list[int]],
-                      solved: dict[str, dict[int, np.ndarray]],
-                      clearance_m: float = TABLE_CLEARANCE_M, max_raise_m: float = MAX_TABLE_RAISE_M) -> list[list]:
-    """Raise, in place along the world's vertical, every executed keypose whose gripper (its body
-    and fingers, at the keypose's IK solution) comes closer than clearance_m to the table top, by
-    what is missing where that is at most max_raise_m; returns [keyframe, arm, raised mm] per
-    raised keypose. A person picking up a
-    pen that lies on the table rests the fingertips on the table; the gripper's fingers must not
-    touch it, and a millimetre of perception error in depth decides whether such a grasp does
-    (reorient_pen: a fingertip 0.8 mm into the table from one reading of the video, 0.5 mm above
-    it from another)."""
-    m = scene.model
-    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
-    if table < 0:
-        return []
-    data = scene.make_data()
-    fromto = np.zeros(6)
-    raised = []
-    for i, a in enumerate(ARMS):
-        bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}/{b}")
-                  for b in ("gripper", "finger_left_body", "finger_right_body")}
-        gripper = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in bodies]
-        for k in split[a]:
-            q = solved[a].get(k)
-            if q is None:
-                continue
-            data.qpos[scene.arm_qpos_adr[a]] = q
-            mujoco.mj_kinematics(m, data)
-            gap = min(mujoco.mj_geomDistance(m, data, g, table, 2 * clearance_m, fromto) for g in gripper)
-            if 0 < clearance_m - gap <= max_raise_m:
-                poses[k, i, 2, 3] += clearance_m - gap
-                raised.append([k, a, round((clearance_m - gap) * 1e3, 3)])
-    return raised
-
-
 # --------------------------------------------------------------------------- video
 
 class VideoRecorder:
@@ -557,10 +519,8 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
     home_q = scene.home_q
     home_tcp = {a: executor.solvers[a].fk(home_q[a]) for a in ARMS}
 
-    issues, solved = reach_issues(executor, poses, split, home_q)
-    raised = raise_above_table(scene, poses, split, solved) if not issues else []
-    if raised:
-        issues, _ = reach_issues(executor, poses, split, home_q)
+    issues, _ = reach_issues(executor, poses, split, home_q)
+    raised: list[list] = []
     substeps: list[SubstepReport] = []
     replay: dict = {}
     reports: dict[int, object] = {}
@@ -569,7 +529,10 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
         data = scene.make_data()
         recorder = VideoRecorder(scene) if video and out_dir is not None else None
         frame_every = max(1, int(round(0.2 / scene.model.opt.timestep)))
-        result, substeps = execute_scored(task, scene, bimanual(poses, keyframes, anchors, split), data,
+        sequence, raised = keep_above_table(executor, bimanual(poses, keyframes, anchors, split), home_q)
+        for k, a, _ in raised:   # the injected motion records (and rollouts carry) the raised keyposes
+            poses[k, ARMS.index(a)] = sequence[k].targets[a].pose
+        result, substeps = execute_scored(task, scene, sequence, data,
                                           on_frame=recorder, frame_every=frame_every if recorder else 0,
                                           executor=executor)
         issues = execution_issues(result, substeps, spec.substeps)

@@ -61,6 +61,7 @@ from ..world.render import CAMERAS, RenderError, SceneRenderer
 from ..world.robot import ARMS
 from ..world.scene import build_scene
 from . import ProliferationError, read_report
+from ..motion.table_clearance import keep_above_table
 from .inject import WORLD, InjectedMotion, KeyposeIssue, SubstepReport, VideoRecorder, execute_scored, execution_issues
 
 SCHEMA = "yoto.rollout/1"
@@ -588,7 +589,11 @@ def _execute(task, injected, instances, poses, out_dir, partition_key, grid, vid
     rec = _Recorder(scene, recorder_video, video_every)
     state0 = (rec.tcp_poses(data), rec.openings(data))
     executor = BimanualExecutor(scene)
-    result, substeps = execute_scored(task, scene, injected.bimanual_keyframes(keyposes), data,
+    sequence, raised = keep_above_table(executor, injected.bimanual_keyframes(keyposes),
+                                        {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS})
+    for k, a, _ in raised:   # the arrays record what was executed
+        keyposes[k, ARMS.index(a)] = sequence[k].targets[a].pose
+    result, substeps = execute_scored(task, scene, sequence, data,
                                       on_frame=rec.on_frame, frame_every=dense_every, on_keyframe=rec.on_keyframe,
                                       executor=executor)
     timings["execute_s"] = time.perf_counter() - t2
