@@ -271,3 +271,28 @@ def test_figure_png(loaded, tmp_path):
     assert img.shape[0] > 400 and img.shape[1] > 1200
     assert (tmp_path / "fig.png").read_bytes() == data
     assert img[..., :3].std() > 0.05  # not blank
+
+
+def test_arrival_of_a_slow_move_with_jitter_at_the_end_comes_from_the_minimum_jerk_fit():
+    """A 2 s minimum-jerk move whose speed tail sits below the arrival threshold for frames, and
+    the tracker's jitter as the fingers close at arrival: the threshold crossing is off by several
+    frames, the fit to the whole move within one."""
+    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
+                                                 refine_arrivals)
+    fps, n, start, end = 20.0, 120, 30, 70
+    rng = np.random.default_rng(0)
+    t = np.arange(n)
+    tau = np.clip((t - start) / (end - start), 0, 1)
+    s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+    pos = np.outer(s, [0.12, 0.05, -0.04]) + [0.1, 0.2, 0.1] + rng.normal(0, 0.0006, (n, 3))
+    pos[end:end + 8] += rng.normal(0, 0.006, (8, 3))      # the fingers closing shift the centre
+    track = HandTrack.empty(n)
+    track.center_3d[:] = pos
+    track.rotation[:] = np.eye(3)
+    track.detected[:] = True
+    cfg = ExtractionConfig()
+    m = hand_motion(track, fps, "R", cfg)
+    seg = motion_segments(m.activity, fps, cfg, movers=[m])
+    assert len(seg) == 1 and abs(seg[0].end - end) >= 3, seg
+    fitted = refine_arrivals(seg, [m], n, fps, cfg)
+    assert len(fitted) == 1 and abs(fitted[0].end - end) <= 1 and abs(fitted[0].start - start) <= 1, fitted

@@ -410,7 +410,7 @@ def _rotvec_from(q0: np.ndarray, quats: np.ndarray) -> np.ndarray:
 
 
 def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, fps: float,
-                   cfg: ExtractionConfig = ExtractionConfig()) -> Motion:
+                   cfg: ExtractionConfig = ExtractionConfig(), earliest: int = 0) -> Motion:
     """The motion's departure and arrival from a minimum-jerk fit to the whole movement (position
     and rotation of every mover over [lo, hi)), in place of the frames where the activity crosses
     a fraction of its peak. Human point-to-point moves follow a minimum-jerk profile closely
@@ -418,7 +418,8 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
     speed tail is below the threshold for several frames), and the tracker's jitter once the
     fingers close or open at arrival (the fitted centre shifts by 5-20 mm for a few frames) makes
     it late; a fit to the whole profile is set by the move itself. Each mover's residuals are in
-    units of its own jitter; positions and rotations are the glitch-filtered (median) ones."""
+    units of its own jitter; positions and rotations are the glitch-filtered (median) ones. The
+    fitted departure may precede lo (the data start there, the move need not), not earliest."""
     reach = max(2, int(round(cfg.arrival_search_s * fps)))
     # a minimum-jerk move's speed exceeds a tenth of its peak over 83% of its duration, and the
     # smoothing widens that: a fit much shorter than the crossings is a fit to a tracking swing
@@ -429,7 +430,7 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
         return motion
     ends = range(max(lo + min_len, motion.end - reach), min(hi - 1, motion.end + reach) + 1)
     pairs = [(start, end) for end in ends
-             for start in range(max(lo, motion.start - reach), min(end - min_len, motion.start + reach) + 1)]
+             for start in range(max(earliest, motion.start - reach), min(end - min_len, motion.start + reach) + 1)]
     if not pairs:
         return motion
     sse = np.zeros((len(pairs), len(tracks)))
@@ -454,9 +455,10 @@ def refine_arrivals(motions: list[Motion], movers: list[HandMotion], n: int, fps
     ordered = sorted(motions, key=lambda m: m.start)
     out: list[Motion] = []
     for i, mo in enumerate(ordered):
-        lo = max(out[-1].end if out else 0, mo.start - int(round(cfg.arrival_lead_s * fps)))
+        earliest = out[-1].end if out else 0
+        lo = max(earliest, mo.start - int(round(cfg.arrival_lead_s * fps)))
         hi = min(ordered[i + 1].start if i + 1 < len(ordered) else n, mo.end + pad)
-        out.append(refine_arrival(movers, mo, lo, hi, fps, cfg) if hi - lo > 6 else mo)
+        out.append(refine_arrival(movers, mo, lo, hi, fps, cfg, earliest) if hi - lo > 6 else mo)
     return out
 
 
