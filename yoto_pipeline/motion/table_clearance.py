@@ -27,8 +27,8 @@ GRIPPER_BODIES = ("gripper", "finger_left_body", "finger_right_body")
 
 class TableClearance:
     """Gap between an arm's gripper and the table top at a joint configuration of the scene, with the
-    fingers fully open (the scene's initial state): the widest the jaw gets, so an upright jaw's lower
-    finger at its lowest. A keypose that closes the fingers is judged by the jaw it arrives with."""
+    fingers fully open (the scene's initial state) whatever the keypose's grip: the widest the jaw
+    gets, so an upright jaw's lower finger at its lowest; for a closed jaw the gap is larger than this."""
 
     def __init__(self, scene):
         m = scene.model
