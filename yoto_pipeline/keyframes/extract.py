@@ -393,11 +393,8 @@ def _fit_step(movers: list[HandMotion], a: int, b: int, fps: float) -> tuple[int
             sse = 0.0
             for m in movers:
                 keep = m.valid[t]
-                if keep.sum() < 4:
-                    continue
-                Y = m.raw_position[t[keep]]
-                coef, *_ = np.linalg.lstsq(X[keep], Y, rcond=None)
-                sse += float(((X[keep] @ coef - Y) ** 2).sum())
+                if keep.sum() >= 4:
+                    sse += _sse(X, keep, m.raw_position[t])
             if sse < best[0]:
                 best = (sse, end - T, end)
     return best[1], best[2]
