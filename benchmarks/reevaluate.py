@@ -1,0 +1,49 @@
+"""Re-run a finished pipeline run's evaluation protocol on the current code, checkpoints unchanged.
+
+    python benchmarks/reevaluate.py RUNS TASK METHOD
+
+RUNS is a `--runs` folder of scripts/demo.py (it holds <task>/injected_motion and
+<task>/checkpoint/<method>/policy.pt). The task file's cpu-profile trials (evaluate.protocol) run
+through evaluate.trial.run_trial one by one, without videos; a line per trial and the in-distribution
+and held-out counts go to stdout. For A/B runs of an execution-layer change on the same policies
+and trials (BENCHMARKS.md: the virtual floor on the fifth session's pull_drawer checkpoints).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from yoto_pipeline.evaluate.protocol import plan_trials  # noqa: E402
+from yoto_pipeline.evaluate.trial import run_trial  # noqa: E402
+from yoto_pipeline.policy.inference import load_policy  # noqa: E402
+from yoto_pipeline.proliferate.inject import InjectedMotion  # noqa: E402
+from yoto_pipeline.spec import load_task  # noqa: E402
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 3:
+        print(__doc__, file=sys.stderr)
+        return 2
+    runs, task_name, method = Path(argv[0]), argv[1], argv[2]
+    specs = Path(os.environ.get("YOTO_TASK_SPECS") or REPO / "task_specs")
+    task = load_task(specs / f"{task_name}.yaml")
+    motion = InjectedMotion.load(runs / task_name / "injected_motion")
+    policy = load_policy(runs / task_name / "checkpoint" / method / "policy.pt")
+    ok, n = {"id": 0, "ood": 0}, {"id": 0, "ood": 0}
+    for trial in plan_trials(task.spec, "cpu", method, task.spec.evaluation.seed):
+        res, _ = run_trial(task, motion, policy, trial, record_video=False)
+        n[trial.split] += 1
+        ok[trial.split] += bool(res.success)
+        why = f"{res.failure.reason}: {res.failure.detail[:90]}" if res.failure else ""
+        print(trial.split, trial.index, res.success, why, flush=True)
+    print(f"{task_name} {method}: in distribution {ok['id']}/{n['id']}, held out {ok['ood']}/{n['ood']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
