@@ -193,6 +193,31 @@ def test_a_grasp_a_millimetre_into_the_table_is_raised_above_it():
     assert keep_above_table(BimanualExecutor(scene), seq, scene.home_q)[1] == []
 
 
+def test_the_gap_read_from_the_tcp_pose_is_the_gap_at_the_joints():
+    """keep_above_table reads the gripper's height from the target pose alone (the gripper is rigid
+    in the TCP frame); over the table it is MuJoCo's geom distance at the configuration, to 0.01 mm,
+    for an upright, a tilted and a sideways jaw just above and just into the table."""
+    import mujoco
+    scene = build_scene(DRAWER)
+    clearance = TableClearance(scene)
+    site = {a: mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_SITE, f"{a}/tcp") for a in ARMS}
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(2000):
+        arm = ARMS[int(rng.integers(2))]
+        q = scene.home_q[arm] + rng.normal(0.0, 0.6, len(scene.home_q[arm]))
+        exact = clearance.gap(arm, q, 0.05)
+        d = clearance.data
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = d.site_xmat[site[arm]].reshape(3, 3), d.site_xpos[site[arm]]
+        read = clearance.gap_at_pose(arm, T, 0.05)
+        if read is None or T[2, 3] < 0 or not -0.003 < exact < 0.02:   # not under the table top
+            continue
+        assert read == pytest.approx(exact, abs=1e-5)
+        compared += 1
+    assert compared >= 10
+
+
 def test_keyframe_count_mismatch_is_refused():
     kf = reference_keyframes(LID)
     fewer = kf.model_copy(update={"keyframes": kf.keyframes[:-1]})

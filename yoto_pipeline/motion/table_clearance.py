@@ -26,20 +26,62 @@ GRIPPER_BODIES = ("gripper", "finger_left_body", "finger_right_body")
 
 
 class TableClearance:
-    """Gap between an arm's gripper and the table top at a joint configuration of the scene, with the
-    fingers fully open (the scene's initial state) whatever the keypose's grip: the widest the jaw
-    gets, so an upright jaw's lower finger at its lowest; for a closed jaw the gap is larger than this."""
+    """Gap between an arm's gripper and the table top, with the fingers fully open (the scene's
+    initial state) whatever the keypose's grip: the widest the jaw gets, so an upright jaw's lower
+    finger at its lowest; for a closed jaw the gap is larger than this.
+
+    The gripper is rigid in the TCP frame, so its gap at a TCP pose needs no IK: the corners of its
+    boxes are stored in that frame once and the lowest one, carried to the pose, is compared with the
+    table top. gap() measures the same at a joint configuration with MuJoCo's geom distance."""
 
     def __init__(self, scene):
         m = scene.model
         self.scene = scene
         self.table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
         self.data = scene.make_data()
+        mujoco.mj_kinematics(m, self.data)
         self.gripper: dict[str, list[int]] = {}
+        self.corners_tcp: dict[str, np.ndarray] = {}
         for arm in scene.arm_qpos_adr:
             bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{arm}/{b}") for b in GRIPPER_BODIES}
             self.gripper[arm] = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in bodies]
+            self.corners_tcp[arm] = self._corners_in_tcp(arm)
+        if self.table >= 0:
+            self.table_top_z = float(self.data.geom_xpos[self.table][2] + m.geom_size[self.table][2])
+            centre, half = self.data.geom_xpos[self.table][:2].copy(), m.geom_size[self.table][:2].copy()
+            self.table_xy = (centre - half, centre + half)
         self._fromto = np.zeros(6)
+
+    def _corners_in_tcp(self, arm: str) -> np.ndarray:
+        m, d = self.scene.model, self.data
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        corners = []
+        for g in self.gripper[arm]:
+            if int(m.geom_type[g]) != mujoco.mjtGeom.mjGEOM_BOX:
+                raise ValueError(f"arm {arm}: gripper geom {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)} "
+                                 "is not a box; the table clearance knows only boxes")
+            R = d.geom_xmat[g].reshape(3, 3)
+            corners.append(d.geom_xpos[g] + (signs * m.geom_size[g]) @ R.T)
+        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{arm}/tcp")
+        R_tcp, p_tcp = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
+        return (np.concatenate(corners) - p_tcp) @ R_tcp if corners else np.zeros((0, 3))
+
+    def gap_at_pose(self, arm: str, T_world_tcp: np.ndarray, within_m: float) -> float | None:
+        """Height (m) of the arm's gripper's lowest point above the table top with the TCP at the
+        pose (within_m where farther; negative where it is below the top), or None where the gripper
+        reaches past the table's edge and the corners alone do not tell (gap() does)."""
+        corners = self.corners_tcp.get(arm)
+        if self.table < 0 or corners is None or not len(corners):
+            return within_m
+        world = corners @ T_world_tcp[:3, :3].T + T_world_tcp[:3, 3]
+        lowest = float(world[:, 2].min()) - self.table_top_z
+        if lowest >= within_m:
+            return within_m
+        lo, hi = self.table_xy
+        inside = np.all((world[:, :2] >= lo) & (world[:, :2] <= hi), axis=1)
+        if inside.all():
+            return lowest
+        return within_m if not inside.any() and lowest > -within_m else None
 
     def gap(self, arm: str, q: np.ndarray, within_m: float) -> float:
         """Signed distance (m) from the arm's gripper to the table at joints q (within_m where farther)."""
@@ -56,25 +98,30 @@ def keep_above_table(executor, keyframes: list[BimanualKeyframe], q_start: dict[
                      clearance: TableClearance | None = None) -> tuple[list[BimanualKeyframe], list[list]]:
     """The keyframes with every target whose gripper would come closer than clearance_m to the table
     raised until it clears it (module docstring), and [keyframe, arm, raised mm] per raised target.
-    IK per arm is chained from q_start through its targets (executor.solve_target, as the execution
-    solves them); a target no seed reaches is left as it is (the execution reports it)."""
+    The gap is read from the target pose alone (TableClearance.gap_at_pose); only a raised target is
+    solved by IK (executor.solve_target, seeded with the arm's previous raised solution or q_start),
+    and one that IK does not reach is left as it is (the execution reports it)."""
     clearance = clearance or TableClearance(executor.scene)
     q = {a: np.asarray(v, float).copy() for a, v in q_start.items()}
     out, raised = [], []
     for kf in keyframes:
         targets, changed = dict(kf.targets), False
         for arm, target in kf.targets.items():
-            res, _, _ = executor.solve_target(kf.index, arm, target.pose, q[arm])
-            if not res.success:
+            gap = clearance.gap_at_pose(arm, target.pose, 2 * clearance_m)
+            if gap is None:   # at the table's edge: measured at the IK solution, as the execution reaches it
+                res, _, _ = executor.solve_target(kf.index, arm, target.pose, q[arm])
+                if not res.success:
+                    continue
+                gap = clearance.gap(arm, res.q, 2 * clearance_m)
+            missing = clearance_m - gap
+            if not 0 < missing <= max_raise_m:
                 continue
-            missing = clearance_m - clearance.gap(arm, res.q, 2 * clearance_m)
-            if 0 < missing <= max_raise_m:
-                pose = target.pose.copy()
-                pose[2, 3] += missing
-                up, _, _ = executor.solve_target(kf.index, arm, pose, q[arm])
-                if up.success:
-                    targets[arm], res, changed = replace(target, pose=pose), up, True
-                    raised.append([kf.index, arm, round(missing * 1e3, 3)])
-            q[arm] = res.q
+            pose = target.pose.copy()
+            pose[2, 3] += missing
+            up, _, _ = executor.solve_target(kf.index, arm, pose, q[arm])
+            if up.success:
+                targets[arm], changed = replace(target, pose=pose), True
+                raised.append([kf.index, arm, round(missing * 1e3, 3)])
+                q[arm] = up.q
         out.append(replace(kf, targets=targets) if changed else kf)
     return out, raised

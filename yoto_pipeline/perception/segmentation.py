@@ -283,13 +283,15 @@ class GeometricSegmenter:
                 return plane, "ransac", len(inl)
         return np.array([0.0, 0.0, 1.0, 0.0]), "calibration", 0
 
-    def segment(self, pair: StereoPair, targets: list[ObjectTarget]) -> Segmentation:
+    def segment(self, pair: StereoPair, targets: list[ObjectTarget],
+                cloud: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Segmentation:
+        """cloud: the pair's stereo_cloud(pair, self.params.stereo), where the caller has it already."""
         import open3d as o3d
 
         p = self.params
         if not targets:
             raise PerceptionError(f"{pair.where()}: no objects to look for")
-        points, colors, _ = stereo_cloud(pair, p.stereo)
+        points, colors, _ = cloud if cloud is not None else stereo_cloud(pair, p.stereo)
         if len(points) < p.min_points:
             raise PerceptionError(f"{pair.where()}: stereo matching found only {len(points)} trustworthy "
                                   f"points; is the pair rectified and the calibration right?")

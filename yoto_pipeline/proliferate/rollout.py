@@ -414,12 +414,14 @@ def observe_initial(task: LoadedTask, scene, data: mujoco.MjData, instances: dic
         if own:
             renderer.close()
     pair = StereoPair(left, right, calibration(cell.camera), 0, f"rollout {scene.task.name}")
-    seg = GeometricSegmenter().segment(pair, rollout_targets(task, instances, poses))
+    segmenter = GeometricSegmenter()
+    stereo = stereo_cloud(pair, segmenter.params.stereo)
+    seg = segmenter.segment(pair, rollout_targets(task, instances, poses), cloud=stereo)
     names = [o.name for o in task.spec.objects]
     pts = [np.asarray(seg.objects[n], np.float32) for n in names]
     labels = np.concatenate([np.full(len(p), i, np.int8) for i, p in enumerate(pts)])
     obj_pts = np.concatenate(pts)
-    cloud, _, _ = stereo_cloud(pair)
+    cloud = stereo[0]
     tx, ty = cell.table.size_m
     keep = (np.abs(cloud[:, 0]) <= tx / 2) & (np.abs(cloud[:, 1]) <= ty / 2) & (cloud[:, 2] > -0.01) & (
         cloud[:, 2] < 0.7)
