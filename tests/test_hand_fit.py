@@ -4,7 +4,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from yoto_pipeline.demo import glove
-from yoto_pipeline.perception.hand_fit import HandFitConfig, _model, _models, fit_hand, layout
+from yoto_pipeline.perception.hand_fit import HandFitConfig, _jacobian, _model, _rotvec, fit_hand, layout
 
 
 def _pose(seed: int):
@@ -22,8 +22,23 @@ def test_layout_matches_the_renderers_marker_layout(hand):
         s = np.array([shape.reach, shape.spread, np.radians(shape.alpha_deg)])
         np.testing.assert_allclose(layout(s, hand), glove.marker_layout(shape, hand), atol=1e-12)
         assert np.allclose(glove.marker_layout(shape, hand)[1:].mean(axis=0), 0.0, atol=1e-12)
-    p = np.array([0.3, -0.2, 1.0, 0.1, 0.2, 0.3, 0.05, 0.05, 0.8])
-    np.testing.assert_allclose(_models(p[None], hand)[0], _model(p, hand), atol=1e-12)
+
+
+@pytest.mark.parametrize("hand", ["L", "R"])
+def test_the_analytic_jacobian_is_the_models_derivative(hand):
+    """The fit's Jacobian (rotation by SO(3)'s right Jacobian, articulation by the layout's
+    derivatives) against central differences, at large, small and zero rotations."""
+    rng = np.random.default_rng(1)
+    for w in ([0.3, -0.2, 1.0], [2.9, 0.4, -0.8], [1e-8, 0.0, 0.0], [0.0, 0.0, 0.0]):
+        p = np.concatenate([w, rng.normal(0, 0.3, 3), [0.05, 0.045, 0.8]])
+        numeric = np.zeros((18, 9))
+        for i in range(9):
+            e = np.zeros(9)
+            e[i] = 1e-6
+            numeric[:, i] = ((_model(p + e, hand) - _model(p - e, hand)) / 2e-6).reshape(-1)
+        np.testing.assert_allclose(_jacobian(p, hand), numeric, atol=1e-8)
+    for R in Rotation.random(50, random_state=2):
+        np.testing.assert_allclose(_rotvec(R.as_matrix()), R.as_rotvec(), atol=1e-9)
 
 
 @pytest.mark.parametrize("hidden", [(), ("ring_tip",), ("ring_tip", "pinky_tip"), ("wrist", "middle_tip")])

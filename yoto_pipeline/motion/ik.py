@@ -14,12 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-try:
-    from numpy.linalg._umath_linalg import solve1 as _solve1
-except ImportError:  # pragma: no cover - numpy without the private module
-    def _solve1(A, b, signature=None):
-        return np.linalg.solve(A, b)
-
+from ..small_linalg import absmax as _absmax, clip as _clip, solve as _solve
 from ..spec.workcell import ArmMount, MotionSpec, RobotSpec, WorkcellSpec
 from ..world.robot import ARMS, build_pinocchio_arm
 from .errors import MotionError
@@ -75,26 +70,6 @@ def pose_error(T: np.ndarray, target: np.ndarray) -> tuple[float, float]:
     R = np.asarray(T)[:3, :3].T @ np.asarray(target)[:3, :3]
     angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
     return dp, float(angle)
-
-
-try:  # the ufunc np.clip calls (numpy >= 2 keeps it in numpy._core)
-    from numpy._core.umath import clip as _clip
-except ImportError:  # pragma: no cover
-    _clip = np.clip
-
-
-def _absmax(x: np.ndarray) -> float:
-    return float(np.maximum.reduce(np.abs(x)))
-
-
-def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.linalg.solve(A, b) of a square A and a vector b, by the same LAPACK gufunc, without
-    the wrapper's checks; a singular A (not expected: A is damped) goes through np.linalg.solve,
-    which raises."""
-    x = _solve1(A, b, signature="dd->d")
-    if not np.isfinite(x).all():
-        return np.linalg.solve(A, b)
-    return x
 
 
 class ArmIK:

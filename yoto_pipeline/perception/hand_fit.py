@@ -15,18 +15,20 @@ the line through them, which they cannot show, held), or one, the prior translat
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from ..demo import glove
+from ..small_linalg import clip as _clip, solve as _small_solve
 
 # Articulation bounds: (reach m, spread m, finger angle rad); the renderer's shapes lie inside.
 SHAPE_LO = np.array([0.015, 0.028, np.radians(35.0)])
 SHAPE_HI = np.array([0.095, 0.07, np.radians(65.0)])
-_STEP = 1e-7
 SHAPE_SCALE = np.array([0.01, 0.01, np.radians(8.0)])   # prior stiffness: one unit of residual per this much change
 
 
@@ -69,64 +71,105 @@ class HandFit:
 
     @property
     def params(self) -> np.ndarray:
-        return np.concatenate([Rotation.from_matrix(self.rotation).as_rotvec(), self.position, self.shape])
+        return np.concatenate([_rotvec(self.rotation), self.position, self.shape])
 
 
 _DEPTH = np.array([glove.TIP_DEPTH[f] for f in glove.FINGERS])
 _SIN_B = np.sin(np.radians(glove.THUMB_PINKY_ANGLE_DEG))
 
 
+_D = [float(v) for v in _DEPTH]
+_WRIST_Z = (_D[1] + _D[3]) / 2 - glove.WRIST_TO_TIPS_M
+_SB = float(_SIN_B)
+
+
 def layout(shape: np.ndarray, hand: str) -> np.ndarray:
     """glove.marker_layout with the angle in radians, without building a HandShape (the fit calls
-    it hundreds of times a frame; tests check the two agree)."""
-    reach, spread, alpha = (float(v) for v in shape)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    far = reach * (1 + 2 * ca) / 2
+    it hundreds of times a frame, so it is scalar arithmetic and one array; tests check the two agree)."""
+    reach, spread, alpha = float(shape[0]), float(shape[1]), float(shape[2])
+    ca, sa = math.cos(alpha), math.sin(alpha)
     sign = 1.0 if hand == "R" else -1.0
-    tips = np.array([[-spread * _SIN_B, sign * far, _DEPTH[0]],
-                     [-spread * sa, -sign * reach * ca, _DEPTH[1]],
-                     [0.0, -sign * reach, _DEPTH[2]],
-                     [spread * sa, -sign * reach * ca, _DEPTH[3]],
-                     [spread * _SIN_B, sign * far, _DEPTH[4]]])
-    wrist = (tips[1] + tips[3]) / 2 - np.array([0.0, 0.0, glove.WRIST_TO_TIPS_M])
-    return np.vstack([wrist, tips])
+    far = sign * reach * (1 + 2 * ca) / 2
+    near = -sign * reach * ca
+    return np.array([[0.0, near, _WRIST_Z],
+                     [-spread * _SB, far, _D[0]],
+                     [-spread * sa, near, _D[1]],
+                     [0.0, -sign * reach, _D[2]],
+                     [spread * sa, near, _D[3]],
+                     [spread * _SB, far, _D[4]]])
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    """The rotation vector of a rotation matrix (SO(3)'s log, pinocchio's: scipy's per-call cost is
+    ten times the fit's per-frame use)."""
+    return pin.log3(np.asarray(R, float))
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    th = math.sqrt(x * x + y * y + z * z)
     if th < 1e-12:
         return np.eye(3)
-    k = w / th
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * (K @ K)
+    x, y, z = x / th, y / th, z / th
+    s, c = math.sin(th), math.cos(th)
+    v = 1.0 - c
+    return np.array([[c + v * x * x, v * x * y - s * z, v * x * z + s * y],
+                     [v * x * y + s * z, c + v * y * y, v * y * z - s * x],
+                     [v * x * z - s * y, v * y * z + s * x, c + v * z * z]])
 
 
 def _model(params: np.ndarray, hand: str) -> np.ndarray:
     return layout(params[6:9], hand) @ _rodrigues(params[:3]).T + params[3:6]
 
 
-def _models(P: np.ndarray, hand: str) -> np.ndarray:
-    """(n, 6, 3) model markers for n parameter vectors at once (the finite-difference Jacobian)."""
-    w, t, (reach, spread, alpha) = P[:, :3], P[:, 3:6], P[:, 6:9].T
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    far = reach * (1 + 2 * ca) / 2
+def _layout_derivatives(shape: np.ndarray, hand: str) -> np.ndarray:
+    """(3, 6, 3): layout(shape, hand)'s derivatives by reach, spread and finger angle."""
+    reach, spread, alpha = float(shape[0]), float(shape[1]), float(shape[2])
+    ca, sa = math.cos(alpha), math.sin(alpha)
     sign = 1.0 if hand == "R" else -1.0
-    n = len(P)
-    L = np.zeros((n, 6, 3))
-    L[:, 1] = np.stack([-spread * _SIN_B, sign * far, np.full(n, _DEPTH[0])], axis=1)
-    L[:, 2] = np.stack([-spread * sa, -sign * reach * ca, np.full(n, _DEPTH[1])], axis=1)
-    L[:, 3] = np.stack([np.zeros(n), -sign * reach, np.full(n, _DEPTH[2])], axis=1)
-    L[:, 4] = np.stack([spread * sa, -sign * reach * ca, np.full(n, _DEPTH[3])], axis=1)
-    L[:, 5] = np.stack([spread * _SIN_B, sign * far, np.full(n, _DEPTH[4])], axis=1)
-    L[:, 0] = (L[:, 2] + L[:, 4]) / 2
-    L[:, 0, 2] -= glove.WRIST_TO_TIPS_M
-    th = np.linalg.norm(w, axis=1)
-    k = w / np.maximum(th, 1e-12)[:, None]
-    K = np.zeros((n, 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    R = np.eye(3) + np.sin(th)[:, None, None] * K + (1 - np.cos(th))[:, None, None] * (K @ K)
-    return np.einsum("nij,nmj->nmi", R, L) + t[:, None, :]
+    far_r, near_r = sign * (1 + 2 * ca) / 2, -sign * ca
+    far_a, near_a = -sign * reach * sa, sign * reach * sa
+    return np.array([[[0.0, near_r, 0.0], [0.0, far_r, 0.0], [0.0, near_r, 0.0],
+                      [0.0, -sign, 0.0], [0.0, near_r, 0.0], [0.0, far_r, 0.0]],
+                     [[0.0, 0.0, 0.0], [-_SB, 0.0, 0.0], [-sa, 0.0, 0.0],
+                      [0.0, 0.0, 0.0], [sa, 0.0, 0.0], [_SB, 0.0, 0.0]],
+                     [[0.0, near_a, 0.0], [0.0, far_a, 0.0], [-spread * ca, near_a, 0.0],
+                      [0.0, 0.0, 0.0], [spread * ca, near_a, 0.0], [0.0, far_a, 0.0]]])
+
+
+def _right_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3)'s right Jacobian at the rotation vector w: exp(w + d) = exp(w) exp(J_r(w) d) to first order."""
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-12:
+        a, b = 0.5, 1.0 / 6.0
+    else:
+        th = math.sqrt(th2)
+        a, b = (1 - math.cos(th)) / th2, (th - math.sin(th)) / (th2 * th)
+    # I - a W + b W^2 with W = [w]x, W^2 = w w^T - |w|^2 I
+    d = 1.0 - b * th2
+    return np.array([[d + b * x * x, a * z + b * x * y, -a * y + b * x * z],
+                     [-a * z + b * x * y, d + b * y * y, a * x + b * y * z],
+                     [a * y + b * x * z, -a * x + b * y * z, d + b * z * z]])
+
+
+_EYE3 = np.eye(3)
+
+
+def _jacobian(params: np.ndarray, hand: str) -> np.ndarray:
+    """(18, 9): the derivatives of the model markers' coordinates (M.reshape(-1) of _model) by the 9
+    parameters."""
+    R = _rodrigues(params[:3])
+    RL = layout(params[6:9], hand) @ R.T                                 # (6, 3) the markers less t
+    RJ = R @ _right_jacobian(params[:3])
+    J = np.empty((6, 3, 9))
+    # d(R L)/dw = -R [L]x J_r(w) = -[R L]x R J_r(w): row i of [m]x M is m x (column of M) ...
+    J[:, 0, :3] = RL[:, 2:3] * RJ[1] - RL[:, 1:2] * RJ[2]
+    J[:, 1, :3] = RL[:, 0:1] * RJ[2] - RL[:, 2:3] * RJ[0]
+    J[:, 2, :3] = RL[:, 1:2] * RJ[0] - RL[:, 0:1] * RJ[1]
+    J[:, :, 3:6] = _EYE3
+    J[:, :, 6:9] = (_layout_derivatives(params[6:9], hand) @ R.T).transpose(1, 2, 0)
+    return J.reshape(18, 9)
 
 
 def _kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +185,7 @@ def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.
     for shape in (glove.OPEN, glove.CLOSED_EMPTY):
         s = np.array([shape.reach, shape.spread, np.radians(shape.alpha_deg)])
         R, t = _kabsch(layout(s, hand)[used], points[used])
-        guesses.append(np.concatenate([Rotation.from_matrix(R).as_rotvec(), t, s]))
+        guesses.append(np.concatenate([_rotvec(R), t, s]))
     return guesses
 
 
@@ -183,69 +226,78 @@ class _RayTable:
         return len(self.marker)
 
 
-def _residuals(M: np.ndarray, pts: np.ndarray, used: np.ndarray, rays: _RayTable | None,
-               ray_used: np.ndarray, depth: tuple[np.ndarray, float] | None = None,
-               weight: np.ndarray | None = None) -> np.ndarray:
-    """(n, k) residuals of n model marker sets (n, 6, 3): 3D differences of the lifted markers (their
-    component along the viewing ray scaled by the depth weight, where depth = ((6, 3) unit viewing
-    directions, weight) is given; each scaled by the marker's weight, (6,), where given), then the
-    ray equations of the seen-only ones."""
-    d = M[:, used] - pts[used]
-    if depth is not None:
-        u = depth[0][used]
-        d = d - (1.0 - depth[1]) * np.einsum("nkj,kj->nk", d, u)[..., None] * u
-    if weight is not None:
-        d = d * weight[used][:, None]
-    r = d.reshape(len(M), -1)
-    if rays is None or not ray_used.any():
-        return r
-    X = M[:, rays.marker[ray_used]]                                       # (n, k, 3)
-    Xc = np.einsum("kij,nkj->nki", rays.R[ray_used], X) + rays.t[ray_used]
-    uv = rays.uv[ray_used]
-    ray_r = Xc[..., :2] - uv * Xc[..., 2:3]
-    return np.concatenate([r, ray_r.reshape(len(M), -1)], axis=1)
+def _residual_map(pts: np.ndarray, used: np.ndarray, rays: "_RayTable | None", ray_used: np.ndarray,
+                  depth: tuple[np.ndarray, float] | None, weight: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) with the residuals r = A @ M.reshape(-1) + b, linear in the model markers M: the lifted
+    markers' 3D differences (their component along the viewing ray scaled by the depth weight, where
+    depth = ((6, 3) unit viewing directions, weight) is given; each scaled by the marker's weight,
+    (6,), where given), then the ray equations of the seen-only ones (x - u z, y - v z in the camera
+    of the ray)."""
+    idx = np.flatnonzero(used)
+    k3 = 3 * len(idx)
+    n_rays = 0 if rays is None else int(ray_used.sum())
+    A = np.zeros((k3 + 2 * n_rays, 18))
+    b = np.zeros(k3 + 2 * n_rays)
+    for row, i in enumerate(idx):
+        P = np.eye(3)
+        if depth is not None:
+            u = depth[0][i]
+            P = P - (1.0 - depth[1]) * np.outer(u, u)
+        if weight is not None:
+            P = P * weight[i]
+        A[3 * row:3 * row + 3, 3 * i:3 * i + 3] = P
+        b[3 * row:3 * row + 3] = -P @ pts[i]
+    if n_rays:
+        for row, j in enumerate(np.flatnonzero(ray_used)):
+            C = np.array([[1.0, 0.0, -rays.uv[j, 0]], [0.0, 1.0, -rays.uv[j, 1]]])
+            m = int(rays.marker[j])
+            A[k3 + 2 * row:k3 + 2 * row + 2, 3 * m:3 * m + 3] = C @ rays.R[j]
+            b[k3 + 2 * row:k3 + 2 * row + 2] = C @ rays.t[j]
+    return A, b
 
 
 def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_shape: np.ndarray,
            cfg: HandFitConfig, rays: _RayTable | None = None, ray_used: np.ndarray | None = None,
            depth: tuple[np.ndarray, float] | None = None, weight: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with Huber weights (IRLS) and the articulation projected into its bounds;
-    returns (parameters, robust cost). A few dozen 9x9 solves: far cheaper than a generic solver."""
+    returns (parameters, robust cost). A few dozen 9x9 solves on the model's analytic Jacobian (the
+    residuals are linear in the model markers: _residual_map): far cheaper than a generic solver."""
     x = x0.copy()
     ray_used = np.zeros(0 if rays is None else len(rays), bool) if ray_used is None else ray_used
+    A, b = _residual_map(pts, used, rays, ray_used, depth, weight)
     n_3d = int(used.sum())
     groups = np.concatenate([np.repeat(np.arange(n_3d), 3),
                              n_3d + np.repeat(np.arange(int(ray_used.sum())), 2)])
     n_groups = n_3d + int(ray_used.sum())
     prior_w = cfg.prior_weight_m / SHAPE_SCALE
+    prior_w2 = np.diag(prior_w ** 2)
+    k = cfg.loss_scale_m
     lam = 1e-3
 
     def per_group(r: np.ndarray) -> np.ndarray:
         return np.sqrt(np.bincount(groups, weights=r ** 2, minlength=n_groups))
 
     def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
-        r = _residuals(_model(p, hand)[None], pts, used, rays, ray_used, depth, weight)[0]
+        r = A @ _model(p, hand).reshape(-1) + b
         g = per_group(r)
-        k = cfg.loss_scale_m
         huber = np.where(g <= k, 0.5 * g ** 2, k * (g - 0.5 * k))
         pr = prior_w * (p[6:9] - ref_shape)
         return float(huber.sum() + 0.5 * pr @ pr), r
 
     cost, r = cost_of(x)
     for _ in range(cfg.max_iterations):
-        step = _STEP * np.maximum(1.0, np.abs(x))
-        R = _residuals(_models(np.vstack([x, x + np.diag(step)]), hand), pts, used, rays, ray_used, depth, weight)
-        J = ((R[1:] - R[0]) / step[:, None]).T                                   # (k, 9)
-        w = np.minimum(1.0, cfg.loss_scale_m / np.maximum(per_group(r), 1e-12))[groups]
+        J = A @ _jacobian(x, hand)                                  # (k, 9)
+        w = np.minimum(1.0, k / np.maximum(per_group(r), 1e-12))[groups]
         H = J.T @ (w[:, None] * J)
         g = J.T @ (w * r)
-        H[6:, 6:] += np.diag(prior_w ** 2)
+        H[6:, 6:] += prior_w2
         g[6:] += prior_w ** 2 * (x[6:9] - ref_shape)
+        damping = np.diag(np.diag(H) + 1e-12)
         improved = False
         for _ in range(6):
-            dx = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            dx = -_small_solve(H + lam * damping, g)
             cand = x + dx
-            cand[6:9] = np.clip(cand[6:9], SHAPE_LO, SHAPE_HI)
+            cand[6:9] = _clip(cand[6:9], SHAPE_LO, SHAPE_HI)
             c_cost, c_r = cost_of(cand)
             if c_cost < cost:
                 x, cost, r, lam, improved = cand, c_cost, c_r, max(lam / 5, 1e-9), True
