@@ -1,4 +1,4 @@
-"""Per-arm damped-least-squares IK on the pinocchio model: accuracy, joint limits, seeds, failure
+"""Per-arm IK on the pinocchio model (closed form and damped least squares): accuracy, joint limits, seeds, failure
 reports, and the reachable table region with the gripper pointing down."""
 from __future__ import annotations
 
@@ -29,8 +29,12 @@ def test_reaches_random_reachable_targets_within_tolerance_and_limits(cell, solv
     assert solved >= 19, f"only {solved}/20 reachable targets solved"
 
 
-def test_returns_the_solution_closest_to_the_seed(solvers):
-    ik = solvers["L"]
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_returns_the_solution_closest_to_the_seed(cell, closed_form):
+    """Closed form (every branch at once) and damped least squares (seeded descents) alike."""
+    from yoto_pipeline.motion.ik import ArmIK
+    ik = ArmIK(cell.robot, cell.arms["L"], cell.motion, "L", closed_form=closed_form)
+    assert (ik.closed_form() is not None) == closed_form
     target = down_pose([0.05, 0.1, 0.15])
     sols = []
     rng = np.random.default_rng(3)
@@ -44,7 +48,30 @@ def test_returns_the_solution_closest_to_the_seed(solvers):
         res = ik.solve(target, q_seed=seed)
         assert res.success
         assert np.abs(res.q - s).max() < 1e-3, "the solution next to the seed was not chosen"
-        assert res.seed == "current"
+        assert res.seed == ("closed_form" if closed_form else "current")
+
+
+def test_the_closed_form_agrees_with_the_numerical_search(cell):
+    """On random reachable targets the closed form returns the numerical solver's answer (the same
+    branch, to its tolerance) or one nearer the seed that the seeds missed, and every branch."""
+    from yoto_pipeline.motion.ik import ArmIK
+    exact = ArmIK(cell.robot, cell.arms["R"], cell.motion, "R")
+    numeric = ArmIK(cell.robot, cell.arms["R"], cell.motion, "R", closed_form=False)
+    rng = np.random.default_rng(11)
+    same = 0
+    for i in range(60):
+        q = numeric.random_configuration(rng)
+        target = numeric.fk(q)
+        seed = np.clip(q + rng.normal(0.0, 0.3, 6), numeric.lower, numeric.upper)
+        a, b = exact.solve(target, q_seed=seed), numeric.solve(target, q_seed=seed, rng=np.random.default_rng(i))
+        if not b.success:
+            continue
+        assert a.success and a.position_error_m < 1e-6 and a.solutions >= b.solutions
+        if np.abs(a.q - b.q).max() < 0.02:
+            same += 1
+        else:
+            assert np.linalg.norm(a.q - seed) < np.linalg.norm(b.q - seed)
+    assert same >= 50
 
 
 def test_near_seed_gives_a_nearby_solution_and_is_deterministic(solvers):

@@ -271,13 +271,15 @@ class BimanualExecutor:
         (still open) keyframe's target are tried and the one from which every held move is
         straight, travelling least, is returned -- switching branch while holding would swing
         the object round. None for the configuration: the nearest solution is fine (or nothing
-        better exists). is_free(q, object): see _score_chain (the other branches must be
-        collision-free where the arm arrives open)."""
+        better exists). is_free(q, object): see _score_chain (each turn's nearest solution and the
+        other branches must be collision-free where the arm arrives open: a turn whose grasp
+        configuration collides would be switched to another branch by the collision-free goal search,
+        and its look-ahead would no longer hold)."""
         chain = self._held_chain(keyframes, pos, arm)
         if chain is None:
             return None, None  # no grasp ahead: the nearest solution of either turn
         flips = (False, True) if self.jaw_symmetric else (False,)
-        scores = {f: self._score_chain(arm, chain, f, q_seed) for f in flips}
+        scores = {f: self._score_chain(arm, chain, f, q_seed, is_free=is_free) for f in flips}
         best = min(scores, key=scores.get)
         if not branches or not scores[best][1] or scores[best][0]:
             return (best if self.jaw_symmetric else False), None

@@ -1,10 +1,15 @@
-"""Per-arm inverse kinematics on the pinocchio model: damped least squares on the frame Jacobian.
+"""Per-arm inverse kinematics on the pinocchio model.
 
-Joint limits are respected by projection (clamping after every step). Several seeds are tried --
-the caller's current configuration first, then home, then seeded random configurations -- and of
-the converged solutions the one closest to the seed configuration in joint space is returned. A
-target that no seed reaches within the workcell's tolerances (motion.ik_position_tol_m,
-motion.ik_rotation_tol_deg) is reported as a failed IKResult, never as a wrong pose.
+An arm of the UR / AUBO family (motion.analytic_ik; the workcell's AUBO i5 is one) is solved in
+closed form: every exact solution within the joint limits, the one closest to the seed
+configuration first (~1 ms; the numerical search below costs ~9 ms and finds some of the branches).
+Any other arm, and a target the closed form does not solve (the wrist singularity, a pose out of
+reach), goes to damped least squares on the frame Jacobian: joint limits respected by projection
+(clamping after every step), several seeds tried -- the caller's current configuration first, then
+home, then seeded random configurations -- and of the converged solutions the one closest to the
+seed configuration in joint space returned. A target that no seed reaches within the workcell's
+tolerances (motion.ik_position_tol_m, motion.ik_rotation_tol_deg) is reported as a failed IKResult,
+never as a wrong pose.
 """
 from __future__ import annotations
 
@@ -76,8 +81,11 @@ class ArmIK:
     """Damped-least-squares IK of one arm's TCP (or another pinocchio frame), world coordinates."""
 
     def __init__(self, robot: RobotSpec, mount: ArmMount, motion: MotionSpec, arm: str = "",
-                 frame: str = "tcp"):
+                 frame: str = "tcp", closed_form: bool = True):
         self.arm = arm
+        self.use_closed_form = closed_form
+        self._closed_form = None
+        self._closed_form_checked = False
         self.model = build_pinocchio_arm(robot, mount)
         self.data = self.model.createData()
         if not self.model.existFrame(frame):
@@ -106,7 +114,33 @@ class ArmIK:
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.lower, self.upper)
 
+    def closed_form(self):
+        """The arm's closed-form solver (analytic_ik.AnalyticIK), or None where the arm is not of
+        its family (or closed_form=False): built on first use."""
+        if self.use_closed_form and not self._closed_form_checked:
+            from .analytic_ik import AnalyticIK
+            self._closed_form = AnalyticIK.for_arm(self)
+            self._closed_form_checked = True
+        return self._closed_form if self.use_closed_form else None
+
     # ------------------------------------------------------------------ solver
+    def _solve_closed_form(self, T: np.ndarray, reference: np.ndarray) -> IKResult | None:
+        """Every closed-form solution of the target within the limits, the nearest to the
+        reference first; None where there is none (the wrist singularity, which the closed form does
+        not solve, or a target out of reach: the numerical search reports which)."""
+        Q, valid = self._closed_form.solve_all(T)
+        solutions: list[np.ndarray] = []
+        for q in Q[valid]:
+            if not any(np.abs(q - s).max() < 1e-3 for s in solutions):
+                solutions.append(q)
+        if not solutions:
+            return None
+        ordered = sorted(solutions, key=lambda s: float(np.linalg.norm(s - reference)))
+        q = ordered[0]
+        ep, er = pose_error(self.fk(q), T)
+        return IKResult(True, q.copy(), ep, er, "ok", "closed_form", 0, len(ordered), q.copy(),
+                        tuple(s.copy() for s in ordered))
+
     def _descend(self, target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, int]:
         """Damped least squares from q0; returns (q, position error, rotation error rad, iterations).
         (Written for the interpreter: the same arithmetic as the plain numpy formulation -- the same
@@ -171,16 +205,22 @@ class ArmIK:
     def solve(self, target: np.ndarray, q_seed: np.ndarray | None = None,
               rng: np.random.Generator | None = None, n_seeds: int | None = None,
               first_success: bool = False) -> IKResult:
-        """Solve for the TCP pose `target` (4x4, world). Seeds: q_seed, home, then random draws
-        from rng (default: a Generator seeded with 0, so equal queries give equal answers); when
-        none of the workcell's ik_seeds converges, up to 4x as many random seeds are tried.
-        The converged solution closest to q_seed (home when no seed is given) is returned;
+        """Solve for the TCP pose `target` (4x4, world). An arm of the closed form's family
+        (closed_form()) gets every exact solution, the one closest to q_seed (home when no seed is
+        given) first. Otherwise, and where the closed form has none, damped least squares from
+        seeds: q_seed, home, then random draws from rng (default: a Generator seeded with 0, so equal
+        queries give equal answers); when none of the workcell's ik_seeds converges, up to 4x as
+        many random seeds are tried. The converged solution closest to q_seed is returned;
         first_success stops at the first converged seed (reachability sweeps)."""
         T = _check_target(target)
+        reference = self.home if q_seed is None else np.clip(np.asarray(q_seed, float), self.lower, self.upper)
+        if self.closed_form() is not None:
+            exact = self._solve_closed_form(T, reference)
+            if exact is not None:
+                return exact
         rng = rng if rng is not None else np.random.default_rng(0)
         n_total = n_seeds or self.n_seeds
         n_max = n_total * self.extra_seed_factor
-        reference = self.home if q_seed is None else np.clip(np.asarray(q_seed, float), self.lower, self.upper)
         seeds: list[tuple[str, np.ndarray]] = []
         if q_seed is not None:
             seeds.append(("current", reference))
