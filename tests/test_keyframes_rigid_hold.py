@@ -60,3 +60,17 @@ def test_hands_moving_apart_or_turning_or_holding_different_things_are_not_merge
     before = _offsets(apart)
     assert rigid_holds(apart, cfg) == []
     np.testing.assert_array_equal(_offsets(apart), before)
+
+
+def test_one_hands_rotation_reading_alone_does_not_split_the_hold():
+    """uncover_lid's left hand read 11 deg turned between the grasp and the first lift while the
+    right one turned 1 deg: the lid did not turn, so the grasp stays in the hold (split, the lift
+    from it would shear the lid by the two readings' 12 mm difference). Both hands turning splits it."""
+    cfg = ExtractionConfig()
+    offsets = [[0.001, -0.30, 0], [-0.011, -0.30, 0], [-0.004, -0.30, 0]]
+    rows = _rows(offsets, np.zeros((3, 3)), ["lid"] * 3)
+    rows[1]["L"]["R"] = Rotation.from_euler("z", 11.0, degrees=True).as_matrix()
+    rows[1]["R"]["R"] = Rotation.from_euler("z", 1.0, degrees=True).as_matrix()
+    assert [r["keyframes"] for r in rigid_holds(rows, cfg)] == [[0, 2]]
+    both = _rows(offsets, np.zeros((3, 3)), ["lid"] * 3, turns_deg=[0.0, 11.0, 11.0])
+    assert [r["keyframes"] for r in rigid_holds(both, cfg)] == [[1, 2]]

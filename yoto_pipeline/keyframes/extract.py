@@ -106,7 +106,7 @@ class ExtractionConfig:
     # so their offset is the same at every keyframe of the hold; each keyframe's own reading of it
     # carries both hands' errors (uncover_lid: 4-11 mm back and forth along the lid, which shears the
     # lid and drags the box). The hold's offset is their median, applied about each keyframe's
-    # midpoint, within stretches where the hands turn less than rigid_hold_turn_deg (the offset turns
+    # midpoint, within stretches where the hands turn less than rigid_hold_turn_deg on average (the offset turns
     # with the object, and the tracked rotations are too coarse to carry it round) and the readings
     # agree within rigid_hold_tolerance_m (beyond that the hands did move apart or together: hands
     # squeezing with closed fingers count as holding before they squeeze, and after they let go).
@@ -577,10 +577,9 @@ def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
     'held' (the object carried into keyframe k). A stretch starts at the keyframe where both hands
     have closed on the object they then carry together and ends at the last keyframe they carry it
     into (of rigid_objects only, where given: an object with joints, a box's flaps, a drawer, may be
-    held by both hands at parts that move apart); it is split where either hand has turned more than
-    rigid_hold_turn_deg from the stretch's
-    first keyframe or where its offset reading leaves the stretch's median by more than
-    rigid_hold_tolerance_m. Positions are moved in place; returns one record per adjusted stretch."""
+    held by both hands at parts that move apart); it is split where the hands have turned more
+    than rigid_hold_turn_deg on average from the stretch's first keyframe or where its offset
+    reading leaves the stretch's median by more than rigid_hold_tolerance_m. Positions are moved in place; returns one record per adjusted stretch."""
     def together(k: int) -> str | None:
         held = {rows[k][h]["held"] for h in HANDS}
         obj = held.pop() if len(held) == 1 else None
@@ -608,7 +607,10 @@ def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
     for run in stretches:
         pieces, cur = [], [run[0]]
         for k in run[1:]:
-            turn = max(Rotation.from_matrix(rows[cur[0]][h]["R"].T @ rows[k][h]["R"]).magnitude() for h in HANDS)
+            # the object turned when both hands did: their mean turn (one hand's reading alone can be off
+            # by 10 deg: uncover_lid's left hand at the grasp, 2026-12-23)
+            turn = float(np.mean([Rotation.from_matrix(rows[cur[0]][h]["R"].T @ rows[k][h]["R"]).magnitude()
+                                  for h in HANDS]))
             apart = np.linalg.norm(offset(k) - np.median([offset(j) for j in cur], axis=0))
             if turn > limit or apart > cfg.rigid_hold_tolerance_m:
                 pieces.append(cur)
