@@ -173,7 +173,8 @@ def test_unverified_motion_is_refused(lid_motion):
 def test_rollout_camera_renders_what_the_scene_renderer_renders():
     """A rollout renders its stereo pair and video frames in the process's one GL context
     (RolloutCamera); the pixels are those of world.render.SceneRenderer (one GL context per size),
-    also after another model was rendered and closed in the same context."""
+    also after another model was rendered and closed in the same context. Video frames skip the
+    multisampling (antialias=False)."""
     from yoto_pipeline.proliferate.rollout import RolloutCamera
     from yoto_pipeline.world.render import SceneRenderer
     spec = DRAWER.spec
@@ -186,6 +187,13 @@ def test_rollout_camera_renders_what_the_scene_renderer_renders():
             with SceneRenderer.for_scene(scene) as ref:
                 for cam in ("left", "right"):
                     assert np.array_equal(camera.rgb(data, cam), ref.rgb(data, cam))
-                assert np.array_equal(camera.rgb(data, "left", 320, 240), ref.rgb(data, "left", 320, 240))
+                small = ref.rgb(data, "left", 320, 240)
+                assert np.array_equal(camera.rgb(data, "left", 320, 240), small)
+                # a video frame, without multisampling: the same picture but for the edges
+                fast = camera.rgb(data, "left", 320, 240, antialias=False)
+                assert np.array_equal(fast, camera.rgb(data, "left", 320, 240, antialias=False))
+                diff = np.abs(fast.astype(int) - small.astype(int)).max(axis=2)
+                assert 0 < (diff > 0).mean() < 0.2 and np.median(diff) == 0
+                assert np.array_equal(camera.rgb(data, "left"), ref.rgb(data, "left"))   # after a fast frame
         finally:
             camera.close()

@@ -69,7 +69,7 @@ RESULT_FILE = "rollout.json"
 ARRAYS_FILE = "rollout.npz"
 VIDEO_FILE = "rollout.mp4"
 DENSE_EVERY_S = 0.02      # executed-trajectory sampling
-VIDEO_EVERY_S = 2.0       # one frame per 2 simulated seconds: a 320x240 frame costs ~13-25 ms (llvmpipe)
+VIDEO_EVERY_S = 2.0       # one frame per 2 simulated seconds: a 320x240 frame costs ~6 ms (llvmpipe, no MSAA)
 VIDEO_FPS = 2.0           # played back 4x
 VIDEO_SIZE = (320, 240)
 SCENE_VOXEL_M = 0.005
@@ -337,6 +337,15 @@ class RolloutCamera:
         self.gl = _gl_context(self.width, self.height)
         self.ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self.ctx)
+        # the video's frames without multisampling: llvmpipe resolves 4x MSAA in software, 2.5x the
+        # frame's cost (320x240: 16.5 -> 6.4 CPU ms); the stereo pair keeps the demo video's pixels
+        samples = int(self.model.vis.quality.offsamples)
+        self.model.vis.quality.offsamples = 0
+        try:
+            self.fast_ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        finally:
+            self.model.vis.quality.offsamples = samples
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self.fast_ctx)
         self.scene = mujoco.MjvScene(self.model, maxgeom=10000)
         self.option = mujoco.MjvOption()
         self.option.sitegroup[:] = 0      # geoms only, as a real camera sees (SceneRenderer's option)
@@ -351,26 +360,31 @@ class RolloutCamera:
             self.cameras[name] = self.cameras[mj_name] = c
 
     def rgb(self, data: mujoco.MjData, camera: str = "left", width: int | None = None,
-            height: int | None = None) -> np.ndarray:
+            height: int | None = None, antialias: bool = True) -> np.ndarray:
+        """The camera's image; antialias=False renders without the model's multisampling (a video
+        frame: faster, jaggier edges)."""
         w, h = int(width or self.width), int(height or self.height)
         if w > self.model.vis.global_.offwidth or h > self.model.vis.global_.offheight:
             raise RenderError(f"image size {w}x{h} exceeds the model's offscreen buffer")
         if self.ctx is None:
             raise RenderError("render after close")
+        ctx = self.ctx if antialias else self.fast_ctx
         self.gl.make_current()
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, ctx)   # its own framebuffer
         mujoco.mjv_updateScene(self.model, data, self.option, None, self.cameras[camera],
                                mujoco.mjtCatBit.mjCAT_ALL.value, self.scene)
         rect = mujoco.MjrRect(0, 0, w, h)
-        mujoco.mjr_render(rect, self.scene, self.ctx)
+        mujoco.mjr_render(rect, self.scene, ctx)
         out = np.empty((h, w, 3), np.uint8)
-        mujoco.mjr_readPixels(out, None, rect, self.ctx)
+        mujoco.mjr_readPixels(out, None, rect, ctx)
         return np.flipud(out).copy()
 
     def close(self) -> None:
         if self.ctx is not None:
             self.gl.make_current()
             self.ctx.free()
-            self.ctx = None
+            self.fast_ctx.free()
+            self.ctx = self.fast_ctx = None
 
 
 class _Video(VideoRecorder):
@@ -382,7 +396,7 @@ class _Video(VideoRecorder):
         self.frames: list[np.ndarray] = []
 
     def __call__(self, step: int, data: mujoco.MjData) -> None:
-        self.frames.append(self.camera.rgb(data, "left", *self.size))
+        self.frames.append(self.camera.rgb(data, "left", *self.size, antialias=False))
 
 
 class _NoRenderer:
