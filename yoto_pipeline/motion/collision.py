@@ -108,6 +108,7 @@ class CollisionChecker:
         # particles (water) are no obstacle: an arm wading through spilled water is not a collision
         particle_bodies = {b for ox in scene.objects.values() for b in getattr(ox, "particle_bodies", [])}
         self.ignored = np.array([self.body_names[body_of[g]] in particle_bodies for g in range(m.ngeom)])
+        self._on_arm = self.arm_of != ""
         self.free_qpos_adr: dict[str, int] = {}
         for o in objects:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{o}/free")
@@ -211,10 +212,17 @@ class CollisionChecker:
         found: dict[tuple[int, int], Collision] = {}
         limit = self.clearance_m if self.clearance_m > 0 else -self.tolerance_m
         held_geoms = self._held_geoms(held, held_ref) if held_ref else {}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.dist >= limit:
-                continue
+        if not d.ncon:
+            return []
+        # only contacts closer than the limit that involve an arm (or a checked held body) need a look:
+        # most of the list is the objects resting on the table and on each other
+        pairs = d.contact.geom
+        near = d.contact.dist < limit
+        mask = self._on_arm[pairs].any(axis=1)
+        if held_geoms:
+            mask |= np.isin(pairs, list(held_geoms)).any(axis=1)
+        for i in np.flatnonzero(near & mask):
+            c = d.contact[int(i)]
             g1, g2 = int(c.geom1), int(c.geom2)
             a1, a2 = self.arm_of[g1], self.arm_of[g2]
             if not a1 and not a2:
