@@ -74,13 +74,10 @@ class HandFit:
         return np.concatenate([_rotvec(self.rotation), self.position, self.shape])
 
 
-_DEPTH = np.array([glove.TIP_DEPTH[f] for f in glove.FINGERS])
-_SIN_B = np.sin(np.radians(glove.THUMB_PINKY_ANGLE_DEG))
-
-
-_D = [float(v) for v in _DEPTH]
+# the layout's constants as Python floats (scalar arithmetic in layout and its derivatives)
+_D = [float(glove.TIP_DEPTH[f]) for f in glove.FINGERS]
 _WRIST_Z = (_D[1] + _D[3]) / 2 - glove.WRIST_TO_TIPS_M
-_SB = float(_SIN_B)
+_SB = math.sin(math.radians(glove.THUMB_PINKY_ANGLE_DEG))
 
 
 def layout(shape: np.ndarray, hand: str) -> np.ndarray:
@@ -163,7 +160,7 @@ def _jacobian(params: np.ndarray, hand: str) -> np.ndarray:
     RL = layout(params[6:9], hand) @ R.T                                 # (6, 3) the markers less t
     RJ = R @ _right_jacobian(params[:3])
     J = np.empty((6, 3, 9))
-    # d(R L)/dw = -R [L]x J_r(w) = -[R L]x R J_r(w): row i of [m]x M is m x (column of M) ...
+    # d(R L)/dw = -R [L]x J_r(w) = -[R L]x (R J_r(w)); -[m]x c = c x m for each column c of R J_r
     J[:, 0, :3] = RL[:, 2:3] * RJ[1] - RL[:, 1:2] * RJ[2]
     J[:, 1, :3] = RL[:, 0:1] * RJ[2] - RL[:, 2:3] * RJ[0]
     J[:, 2, :3] = RL[:, 1:2] * RJ[0] - RL[:, 0:1] * RJ[1]
