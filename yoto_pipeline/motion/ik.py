@@ -78,7 +78,8 @@ def pose_error(T: np.ndarray, target: np.ndarray) -> tuple[float, float]:
 
 
 class ArmIK:
-    """Damped-least-squares IK of one arm's TCP (or another pinocchio frame), world coordinates."""
+    """IK of one arm's TCP (or another pinocchio frame), world coordinates: closed form where the arm
+    allows it, else damped least squares."""
 
     def __init__(self, robot: RobotSpec, mount: ArmMount, motion: MotionSpec, arm: str = "",
                  frame: str = "tcp", closed_form: bool = True):
