@@ -223,3 +223,30 @@ def test_keyframe_count_mismatch_is_refused():
     fewer = kf.model_copy(update={"keyframes": kf.keyframes[:-1]})
     with pytest.raises(ProliferationError, match="keyframe_count"):
         inject(LID, fewer, None, video=False)
+
+
+def test_a_held_jaw_is_judged_closed_and_raised_off_the_table():
+    """A tilted jaw's open corners reach lower than its closed ones (its lower finger swings down as
+    it opens). An arm that holds something from its previous target on moves with the jaw closed
+    and is judged so: a held put-down whose closed fingers are 0.5 mm into the table is raised to
+    clear it by TABLE_CLEARANCE_M, though the open jaw would look more than 5 mm deep; the same pose
+    reached with the jaw open is judged open."""
+    from scipy.spatial.transform import Rotation
+    scene = build_scene(LID)
+    executor = BimanualExecutor(scene)
+    clearance = TableClearance(scene)
+    poses, _ = camera_to_world(reference_keyframes(LID), calibration(LID.workcell.camera).T_world_camera)
+    low = poses[10, 0].copy()                         # the left hand sets the lid down
+    low[:3, :3] = low[:3, :3] @ Rotation.from_euler("x", 25, degrees=True).as_matrix()
+    closed = clearance.gap_at_pose("L", low, 0.1, held=True)
+    opened = clearance.gap_at_pose("L", low, 0.1, held=False)
+    assert closed is not None and opened is not None and closed - opened > 0.005
+    low[2, 3] += -0.0005 - closed                     # closed fingers 0.5 mm into the table
+    up = poses[5, 0]
+    seq = [BimanualKeyframe(0, {"L": ArmTarget(up, "closed")}), BimanualKeyframe(1, {"L": ArmTarget(low, "closed")})]
+    out, raised = keep_above_table(executor, seq, scene.home_q, clearance=clearance)
+    assert [r[:2] for r in raised] == [[1, "L"]] and raised[0][2] == pytest.approx(2.5, abs=0.01)
+    assert clearance.gap_at_pose("L", out[1].targets["L"].pose, 0.1, held=True) == pytest.approx(TABLE_CLEARANCE_M)
+    # the same pose reached open (a grasp there): the open jaw's corners, too deep to be a reading error
+    grasp = [BimanualKeyframe(0, {"L": ArmTarget(up, "open")}), BimanualKeyframe(1, {"L": ArmTarget(low, "closed")})]
+    assert keep_above_table(executor, grasp, scene.home_q, clearance=clearance)[1] == []

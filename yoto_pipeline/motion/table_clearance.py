@@ -27,12 +27,16 @@ GRIPPER_BODIES = ("gripper", "finger_left_body", "finger_right_body")
 
 class TableClearance:
     """Gap between an arm's gripper and the table top, with the fingers fully open (the scene's
-    initial state) whatever the keypose's grip: the widest the jaw gets, so an upright jaw's lower
-    finger at its lowest; for a closed jaw the gap is larger than this.
+    initial state: the widest the jaw gets, so a tilted jaw's lower finger at its lowest) or, for an
+    arm that holds something all along the move (held=True), fully closed: a jaw closed on an object
+    is at most the object's width more open than that (uncover_lid's lid skirts, 3 mm), where the
+    open jaw's corners put a tilted held jaw's lower finger lower than it is (3 mm at one of BiDP's
+    uncover_lid put-downs; the more the jaw tilts, the more).
 
     The gripper is rigid in the TCP frame, so its gap at a TCP pose needs no IK: the corners of its
-    boxes are stored in that frame once and the lowest one, carried to the pose, is compared with the
-    table top. gap() measures the same at a joint configuration with MuJoCo's geom distance."""
+    boxes are stored in that frame once per jaw state and the lowest one, carried to the pose, is
+    compared with the table top. gap() measures the open jaw at a joint configuration with MuJoCo's
+    geom distance."""
 
     def __init__(self, scene):
         m = scene.model
@@ -42,18 +46,26 @@ class TableClearance:
         mujoco.mj_kinematics(m, self.data)
         self.gripper: dict[str, list[int]] = {}
         self.corners_tcp: dict[str, np.ndarray] = {}
+        self.closed_corners_tcp: dict[str, np.ndarray] = {}
         for arm in scene.arm_qpos_adr:
             bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{arm}/{b}") for b in GRIPPER_BODIES}
             self.gripper[arm] = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in bodies]
             self.corners_tcp[arm] = self._corners_in_tcp(arm)
+        closed = scene.make_data()
+        for arm in scene.arm_qpos_adr:
+            for side in ("left", "right"):
+                closed.qpos[m.jnt_qposadr[m.joint(f"{arm}/finger_{side}").id]] = 0.0   # pads touching
+        mujoco.mj_kinematics(m, closed)
+        for arm in scene.arm_qpos_adr:
+            self.closed_corners_tcp[arm] = self._corners_in_tcp(arm, closed)
         if self.table >= 0:
             self.table_top_z = float(self.data.geom_xpos[self.table][2] + m.geom_size[self.table][2])
             centre, half = self.data.geom_xpos[self.table][:2].copy(), m.geom_size[self.table][:2].copy()
             self.table_xy = (centre - half, centre + half)
         self._fromto = np.zeros(6)
 
-    def _corners_in_tcp(self, arm: str) -> np.ndarray:
-        m, d = self.scene.model, self.data
+    def _corners_in_tcp(self, arm: str, data: mujoco.MjData | None = None) -> np.ndarray:
+        m, d = self.scene.model, (self.data if data is None else data)
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
         corners = []
         for g in self.gripper[arm]:
@@ -66,11 +78,12 @@ class TableClearance:
         R_tcp, p_tcp = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
         return (np.concatenate(corners) - p_tcp) @ R_tcp if corners else np.zeros((0, 3))
 
-    def gap_at_pose(self, arm: str, T_world_tcp: np.ndarray, within_m: float) -> float | None:
+    def gap_at_pose(self, arm: str, T_world_tcp: np.ndarray, within_m: float, held: bool = False) -> float | None:
         """Height (m) of the arm's gripper's lowest point above the table top with the TCP at the
         pose (within_m where farther; negative where it is below the top), or None where the gripper
-        reaches past the table's edge and the corners alone do not tell (gap() does)."""
-        corners = self.corners_tcp.get(arm)
+        reaches past the table's edge and the corners alone do not tell (gap() does). held: the jaw
+        is closed all along the move (class docstring)."""
+        corners = (self.closed_corners_tcp if held else self.corners_tcp).get(arm)
         if self.table < 0 or corners is None or not len(corners):
             return within_m
         world = corners @ T_world_tcp[:3, :3].T + T_world_tcp[:3, 3]
@@ -95,19 +108,26 @@ class TableClearance:
 
 def keep_above_table(executor, keyframes: list[BimanualKeyframe], q_start: dict[str, np.ndarray],
                      clearance_m: float = TABLE_CLEARANCE_M, max_raise_m: float = MAX_TABLE_RAISE_M,
-                     clearance: TableClearance | None = None) -> tuple[list[BimanualKeyframe], list[list]]:
+                     clearance: TableClearance | None = None,
+                     start_grips: dict[str, str] | None = None) -> tuple[list[BimanualKeyframe], list[list]]:
     """The keyframes with every target whose gripper would come closer than clearance_m to the table
     raised until it clears it (module docstring), and [keyframe, arm, raised mm] per raised target.
-    The gap is read from the target pose alone (TableClearance.gap_at_pose); only a raised target is
+    The gap is read from the target pose alone (TableClearance.gap_at_pose; the jaw closed for an arm
+    that holds something from its previous target on: start_grips, default open); only a raised target is
     solved by IK (executor.solve_target, seeded with the arm's previous raised solution or q_start),
     and one that IK does not reach is left as it is (the execution reports it)."""
     clearance = clearance or TableClearance(executor.scene)
     q = {a: np.asarray(v, float).copy() for a, v in q_start.items()}
+    grip = dict.fromkeys(q_start, "open") if start_grips is None else dict(start_grips)
     out, raised = [], []
     for kf in keyframes:
         targets, changed = dict(kf.targets), False
         for arm, target in kf.targets.items():
-            gap = clearance.gap_at_pose(arm, target.pose, 2 * clearance_m)
+            # the jaw moves to the target in its previous state and changes it there: closed all along
+            # only between a grasp and a release
+            held = grip.get(arm) == "closed" and target.grip == "closed"
+            grip[arm] = target.grip
+            gap = clearance.gap_at_pose(arm, target.pose, 2 * clearance_m, held)
             if gap is None:   # at the table's edge: measured at the IK solution, as the execution reaches it
                 res, _, _ = executor.solve_target(kf.index, arm, target.pose, q[arm])
                 if not res.success:
