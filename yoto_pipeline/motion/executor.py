@@ -264,7 +264,7 @@ class BimanualExecutor:
         return self.choose_branch(keyframes, pos, arm, q_seed, branches=False)[0]
 
     def choose_branch(self, keyframes: list[BimanualKeyframe], pos: int, arm: str, q_seed: np.ndarray,
-                      branches: bool = True, is_free=None) -> tuple[bool | None, np.ndarray | None]:
+                      branches: bool = True, is_free=None, path_free=None) -> tuple[bool | None, np.ndarray | None]:
         """choose_flip, and the IK branch for keyframes[pos]: (jaw turn or None, configuration or
         None). When from the nearest solution some held move of the coming grasp cannot go in a
         straight line (a joint would have to pass its limit), the other IK branches of this
@@ -274,7 +274,10 @@ class BimanualExecutor:
         better exists). is_free(q, object): see _score_chain (each turn's nearest solution and the
         other branches must be collision-free where the arm arrives open: a turn whose grasp
         configuration collides would be switched to another branch by the collision-free goal search,
-        and its look-ahead would no longer hold)."""
+        and its look-ahead would no longer hold). path_free(q_from, q_to, object): whether the joint
+        move into another branch is collision-free; of the branches that qualify, the one travelling
+        least whose move is free wins (pour_water: the elbow-down branch of the bottle's grasp travels
+        least and sweeps the forearm through the table)."""
         chain = self._held_chain(keyframes, pos, arm)
         if chain is None:
             return None, None  # no grasp ahead: the nearest solution of either turn
@@ -283,7 +286,7 @@ class BimanualExecutor:
         best = min(scores, key=scores.get)
         if not branches or not scores[best][1] or scores[best][0]:
             return (best if self.jaw_symmetric else False), None
-        found: tuple[tuple, bool, np.ndarray] | None = None
+        qualified: list[tuple[tuple, bool, np.ndarray]] = []
         k0, t0 = chain[0]
         for f in flips:
             T = t0.pose @ FLIP_Z if f else t0.pose
@@ -293,10 +296,12 @@ class BimanualExecutor:
                 continue
             for q0 in res.alternatives:
                 sc = self._score_chain(arm, chain, f, q_seed, q0, is_free)
-                if not sc[0] and not sc[1] and (found is None or sc < found[0]):
-                    found = (sc, f, q0)
-        if found is None:
+                if not sc[0] and not sc[1]:
+                    qualified.append((sc, f, q0))
+        if not qualified:
             return (best if self.jaw_symmetric else False), None
+        qualified.sort(key=lambda c: c[0])
+        found = next((c for c in qualified if path_free is None or path_free(q_seed, c[2], t0.object)), qualified[0])
         return (found[1] if self.jaw_symmetric else False), found[2].copy()
 
     def _collision_free_goal(self, kf, q_cmd, keeps, data, ctx: "_Contacts", holding, q_goal, targets, flipped,
@@ -463,6 +468,21 @@ class BimanualExecutor:
                 return True
             return not self.checker.check({**others, arm: q}, base, {arm: {obj}} if obj else {}, carried)
         return is_free
+
+    def _path_free_test(self, data: mujoco.MjData, arm: str, held: dict):
+        """path_free(q_from, q_to, object) for choose_branch: the arm's joint move, the other arm and
+        the objects where they are now, fingers allowed on that object at the end."""
+        base = np.array(data.qpos)
+        others = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a != arm}
+        carried = {a: h for a, h in held.items() if a != arm}
+
+        def path_free(q_from: np.ndarray, q_to: np.ndarray, obj: str | None) -> bool:
+            if not self.check_collisions:
+                return True
+            move = {arm: plan_joint_trajectory(q_from, q_to, self.limits)}
+            return not self.checker.check_trajectory(move, others, base, {}, carried, self.collision_step_rad,
+                                                     {arm: {obj}} if obj else {})
+        return path_free
 
     def _line_deviation(self, arm: str, traj, T0: np.ndarray, T1: np.ndarray, n: int = 24) -> tuple[float, float]:
         """Largest distance (m) of the TCP along traj from the straight segment T0 -> T1, and
@@ -690,7 +710,8 @@ class BimanualExecutor:
                     keep = flip_state[arm]
                 else:
                     keep, q_branch = self.choose_branch(keyframes, pos, arm, q_cmd[arm],
-                                                        is_free=self._free_test(data, arm, held))
+                                                        is_free=self._free_test(data, arm, held),
+                                                        path_free=self._path_free_test(data, arm, held))
                 keeps[arm] = keep
                 res, T, flip = self.solve_target(k, arm, target.pose, q_cmd[arm], keep)
                 ik[arm] = res
