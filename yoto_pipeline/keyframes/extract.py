@@ -106,8 +106,8 @@ class ExtractionConfig:
     # so their offset is the same at every keyframe of the hold; each keyframe's own reading of it
     # carries both hands' errors (uncover_lid: 4-11 mm back and forth along the lid, which shears the
     # lid and drags the box). The hold's offset is their median, applied about each keyframe's
-    # midpoint, within stretches where the hands turn less than rigid_hold_turn_deg on average (the offset turns
-    # with the object, and the tracked rotations are too coarse to carry it round) and the readings
+    # midpoint, within stretches where the hands turn less than rigid_hold_turn_deg on average (the
+    # offset turns with the object, and the tracked rotations are too coarse to carry it round) and the readings
     # agree within rigid_hold_tolerance_m (beyond that the hands did move apart or together: hands
     # squeezing with closed fingers count as holding before they squeeze, and after they let go).
     rigid_hold: bool = True
@@ -579,7 +579,8 @@ def rigid_holds(rows: list[dict[str, dict]], cfg: ExtractionConfig,
     into (of rigid_objects only, where given: an object with joints, a box's flaps, a drawer, may be
     held by both hands at parts that move apart); it is split where the hands have turned more
     than rigid_hold_turn_deg on average from the stretch's first keyframe or where its offset
-    reading leaves the stretch's median by more than rigid_hold_tolerance_m. Positions are moved in place; returns one record per adjusted stretch."""
+    reading leaves the stretch's median by more than rigid_hold_tolerance_m. Positions are moved in
+    place; returns one record per adjusted stretch."""
     def together(k: int) -> str | None:
         held = {rows[k][h]["held"] for h in HANDS}
         obj = held.pop() if len(held) == 1 else None

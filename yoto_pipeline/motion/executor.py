@@ -456,9 +456,10 @@ class BimanualExecutor:
         return _Plan([candidates[0][1]], {a: t.q_goal.copy() for a, t in candidates[0][1].items()},
                      candidates[0][0], {a: o.duration for a, o in own.items()}, first_cols, [])
 
-    def _free_test(self, data: mujoco.MjData, arm: str, held: dict):
-        """is_free(q, object) for choose_branch: the arm at q, the other arm and the objects where
-        they are now, fingers allowed on that object."""
+    def _free_tests(self, data: mujoco.MjData, arm: str, held: dict):
+        """(is_free(q, object), path_free(q_from, q_to, object)) for choose_branch: the arm at q, or its
+        joint move, with the other arm and the objects where they are now, fingers allowed on that
+        object (for a move: at its end)."""
         base = np.array(data.qpos)
         others = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a != arm}
         carried = {a: h for a, h in held.items() if a != arm}
@@ -467,14 +468,6 @@ class BimanualExecutor:
             if not self.check_collisions:
                 return True
             return not self.checker.check({**others, arm: q}, base, {arm: {obj}} if obj else {}, carried)
-        return is_free
-
-    def _path_free_test(self, data: mujoco.MjData, arm: str, held: dict):
-        """path_free(q_from, q_to, object) for choose_branch: the arm's joint move, the other arm and
-        the objects where they are now, fingers allowed on that object at the end."""
-        base = np.array(data.qpos)
-        others = {a: np.array(data.qpos[self.scene.arm_qpos_adr[a]]) for a in ARMS if a != arm}
-        carried = {a: h for a, h in held.items() if a != arm}
 
         def path_free(q_from: np.ndarray, q_to: np.ndarray, obj: str | None) -> bool:
             if not self.check_collisions:
@@ -482,7 +475,7 @@ class BimanualExecutor:
             move = {arm: plan_joint_trajectory(q_from, q_to, self.limits)}
             return not self.checker.check_trajectory(move, others, base, {}, carried, self.collision_step_rad,
                                                      {arm: {obj}} if obj else {})
-        return path_free
+        return is_free, path_free
 
     def _line_deviation(self, arm: str, traj, T0: np.ndarray, T1: np.ndarray, n: int = 24) -> tuple[float, float]:
         """Largest distance (m) of the TCP along traj from the straight segment T0 -> T1, and
@@ -709,9 +702,9 @@ class BimanualExecutor:
                 if grip_state[arm] == "closed":
                     keep = flip_state[arm]
                 else:
-                    keep, q_branch = self.choose_branch(keyframes, pos, arm, q_cmd[arm],
-                                                        is_free=self._free_test(data, arm, held),
-                                                        path_free=self._path_free_test(data, arm, held))
+                    is_free, path_free = self._free_tests(data, arm, held)
+                    keep, q_branch = self.choose_branch(keyframes, pos, arm, q_cmd[arm], is_free=is_free,
+                                                        path_free=path_free)
                 keeps[arm] = keep
                 res, T, flip = self.solve_target(k, arm, target.pose, q_cmd[arm], keep)
                 ik[arm] = res
