@@ -97,26 +97,13 @@ def layout(shape: np.ndarray, hand: str) -> np.ndarray:
 
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
-    """The rotation vector of a rotation matrix (SO(3)'s log, pinocchio's: scipy's per-call cost is
-    ten times the fit's per-frame use)."""
+    """The rotation vector of a rotation matrix (SO(3)'s log; pinocchio's exp3, log3 and Jexp3 cost a
+    tenth of scipy's per-call Rotation, which the fit calls thousands of times per demo)."""
     return pin.log3(np.asarray(R, float))
 
 
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
-    th = math.sqrt(x * x + y * y + z * z)
-    if th < 1e-12:
-        return np.eye(3)
-    x, y, z = x / th, y / th, z / th
-    s, c = math.sin(th), math.cos(th)
-    v = 1.0 - c
-    return np.array([[c + v * x * x, v * x * y - s * z, v * x * z + s * y],
-                     [v * x * y + s * z, c + v * y * y, v * y * z - s * x],
-                     [v * x * z - s * y, v * y * z + s * x, c + v * z * z]])
-
-
 def _model(params: np.ndarray, hand: str) -> np.ndarray:
-    return layout(params[6:9], hand) @ _rodrigues(params[:3]).T + params[3:6]
+    return layout(params[6:9], hand) @ pin.exp3(params[:3]).T + params[3:6]
 
 
 def _layout_derivatives(shape: np.ndarray, hand: str) -> np.ndarray:
@@ -134,31 +121,15 @@ def _layout_derivatives(shape: np.ndarray, hand: str) -> np.ndarray:
                       [0.0, 0.0, 0.0], [spread * ca, near_a, 0.0], [0.0, far_a, 0.0]]])
 
 
-def _right_jacobian(w: np.ndarray) -> np.ndarray:
-    """SO(3)'s right Jacobian at the rotation vector w: exp(w + d) = exp(w) exp(J_r(w) d) to first order."""
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
-    th2 = x * x + y * y + z * z
-    if th2 < 1e-12:
-        a, b = 0.5, 1.0 / 6.0
-    else:
-        th = math.sqrt(th2)
-        a, b = (1 - math.cos(th)) / th2, (th - math.sin(th)) / (th2 * th)
-    # I - a W + b W^2 with W = [w]x, W^2 = w w^T - |w|^2 I
-    d = 1.0 - b * th2
-    return np.array([[d + b * x * x, a * z + b * x * y, -a * y + b * x * z],
-                     [-a * z + b * x * y, d + b * y * y, a * x + b * y * z],
-                     [a * y + b * x * z, -a * x + b * y * z, d + b * z * z]])
-
-
 _EYE3 = np.eye(3)
 
 
 def _jacobian(params: np.ndarray, hand: str) -> np.ndarray:
     """(18, 9): the derivatives of the model markers' coordinates (M.reshape(-1) of _model) by the 9
     parameters."""
-    R = _rodrigues(params[:3])
+    R = pin.exp3(params[:3])
     RL = layout(params[6:9], hand) @ R.T                                 # (6, 3) the markers less t
-    RJ = R @ _right_jacobian(params[:3])
+    RJ = R @ pin.Jexp3(params[:3])              # SO(3)'s right Jacobian: exp(w + d) ~ exp(w) exp(J_r d)
     J = np.empty((6, 3, 9))
     # d(R L)/dw = -R [L]x J_r(w) = -[R L]x (R J_r(w)); -[m]x c = c x m for each column c of R J_r
     J[:, 0, :3] = RL[:, 2:3] * RJ[1] - RL[:, 1:2] * RJ[2]
@@ -438,4 +409,4 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
     if rms > cfg.max_rms_m or (ray_used & (ray_err > cfg.outlier_m)).any():
         return None
     x = best[0]
-    return HandFit(_rodrigues(x[:3]), x[3:6].copy(), x[6:9].copy(), model, used.copy(), rms)
+    return HandFit(pin.exp3(x[:3]), x[3:6].copy(), x[6:9].copy(), model, used.copy(), rms)
