@@ -27,6 +27,7 @@ from .errors import MotionError
 # A best attempt farther than this from the target is reported as out of reach rather than as a
 # near miss of the solver.
 UNREACHABLE_POSITION_M = 5e-3
+_UNBUILT = object()   # ArmIK's closed-form solver before its first use (None: the arm has none)
 
 
 @dataclass(frozen=True)
@@ -85,8 +86,7 @@ class ArmIK:
                  frame: str = "tcp", closed_form: bool = True):
         self.arm = arm
         self.use_closed_form = closed_form
-        self._closed_form = None
-        self._closed_form_checked = False
+        self._closed_form: object = _UNBUILT
         self.model = build_pinocchio_arm(robot, mount)
         self.data = self.model.createData()
         if not self.model.existFrame(frame):
@@ -118,11 +118,12 @@ class ArmIK:
     def closed_form(self):
         """The arm's closed-form solver (analytic_ik.AnalyticIK), or None where the arm is not of
         its family (or closed_form=False): built on first use."""
-        if self.use_closed_form and not self._closed_form_checked:
+        if not self.use_closed_form:
+            return None
+        if self._closed_form is _UNBUILT:
             from .analytic_ik import AnalyticIK
             self._closed_form = AnalyticIK.for_arm(self)
-            self._closed_form_checked = True
-        return self._closed_form if self.use_closed_form else None
+        return self._closed_form
 
     # ------------------------------------------------------------------ solver
     def _solve_closed_form(self, T: np.ndarray, reference: np.ndarray) -> IKResult | None:

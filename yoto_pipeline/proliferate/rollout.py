@@ -336,7 +336,6 @@ class RolloutCamera:
         self.width, self.height = int(cam.width), int(cam.height)
         self.gl = _gl_context(self.width, self.height)
         self.ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self.ctx)
         # the video's frames without multisampling: llvmpipe resolves 4x MSAA in software, 2.5x the
         # frame's cost (320x240: 16.5 -> 6.4 CPU ms); the stereo pair keeps the demo video's pixels
         samples = int(self.model.vis.quality.offsamples)
@@ -345,7 +344,6 @@ class RolloutCamera:
             self.fast_ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         finally:
             self.model.vis.quality.offsamples = samples
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self.fast_ctx)
         self.scene = mujoco.MjvScene(self.model, maxgeom=10000)
         self.option = mujoco.MjvOption()
         self.option.sitegroup[:] = 0      # geoms only, as a real camera sees (SceneRenderer's option)
