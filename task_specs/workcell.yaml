@@ -135,6 +135,7 @@ physics:
   impratio: 10
   solver: Newton
   iterations: 50
+  sleep: true             # settled objects leave the pipeline until touched (MuJoCo sleeping islands)
   contact_friction: [1.0, 0.05, 0.001]
   contact_solref: [0.01, 1]
   contact_solimp: [0.95, 0.99, 0.001]

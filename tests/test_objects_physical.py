@@ -537,8 +537,8 @@ TILT_DEG = 110.0
 MUG_BEYOND_MOUTH = 0.045
 
 
-def _pour(task, category: str):
-    """Grip the bottle from the side at half height, lift it 15 cm, shake it along the table,
+def _pour(task, category: str, rest_s: float = 0.2):
+    """After rest_s with the gripper 8 cm away, grip the bottle from the side at half height, lift it 15 cm, shake it along the table,
     carry it over the mug and tilt it 110 deg over 3 s about the gripper's approach axis, with the
     mouth ending 8 cm above the mug's rim. The mug stands where the stream lands: its centre
     MUG_BEYOND_MOUTH past the mouth's final position along the pour (the stream leaves the mouth
@@ -563,7 +563,9 @@ def _pour(task, category: str):
     R = tcp_rotation([1, 0, 0], [0, 1, 0])
     grasp = np.array([bx, by, 0.5 * h])
     grip.place(grasp - [0.08, 0, 0], R)
-    grip.step(100)
+    grip.step(int(round(rest_s / m.opt.timestep)))
+    water = [m.body(n).id for n in scene.objects["bottle"].particle_bodies]
+    asleep = not d.body_awake[[m.body("bottle").id] + water].any()
     grip.move(pos=grasp, duration=0.6)
     grip.squeeze()
     lift = grasp + [0, 0, 0.15]
@@ -578,7 +580,7 @@ def _pour(task, category: str):
     grip.rotate_about(grip.pose()[0], [1, 0, 0], math.radians(TILT_DEG), 3.0)
     mouth_above_rim = grip.site("bottle/mouth")[2] - rim
     grip.step(int(1.5 / m.opt.timestep))
-    return {"n": len(scene.objects["bottle"].particle_bodies), "carried": carried, "upright": upright,
+    return {"n": len(water), "asleep_before": asleep, "carried": carried, "upright": upright,
             "poured": counts(), "mouth_above_rim": mouth_above_rim,
             "bottle_z": d.body("bottle").xpos[2], "mug_moved": np.linalg.norm(d.body("mug").xpos[:2] - mug_xy),
             "warnings": {w.name: d.warning[int(w)].number for w in (mujoco.mjtWarning.mjWARN_BADQACC,
@@ -598,6 +600,15 @@ def _check_pour(r):
 
 def test_water_stays_in_bottle_and_pours_into_mug(pour_task):
     _check_pour(_pour(pour_task, "water_bottle"))
+
+
+def test_resting_water_sleeps_and_the_grasp_wakes_it(pour_task):
+    """The workcell's sleeping islands (physics.sleep): the settled bottle and its water leave the
+    pipeline, and the gripper's first contact wakes them; the pour is then the same as ever."""
+    assert build_scene(pour_task).model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP
+    r = _pour(pour_task, "water_bottle", rest_s=1.5)
+    assert r["asleep_before"]
+    _check_pour(r)
 
 
 @pytest.mark.slow

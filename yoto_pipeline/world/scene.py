@@ -72,9 +72,10 @@ class Scene:
 
 def _physics_xml(task: LoadedTask) -> str:
     ph = task.workcell.physics
+    sleep = "enable" if ph.sleep else "disable"
     return (f'<option timestep="{ph.timestep_s}" integrator="{ph.integrator}" cone="{ph.cone}" '
-            f'impratio="{ph.impratio}" solver="{ph.solver}" iterations="{ph.iterations}" noslip_iterations="0">'
-            f'<flag multiccd="enable"/></option>')
+            f'impratio="{ph.impratio}" solver="{ph.solver}" iterations="{ph.iterations}" noslip_iterations="0" '
+            f'sleep_tolerance="{ph.sleep_tolerance}"><flag multiccd="enable" sleep="{sleep}"/></option>')
 
 
 def _defaults_xml(task: LoadedTask) -> str:
