@@ -86,11 +86,6 @@ class PolicyConfig(Strict):
     # cloud (the paper's canonicalization); "object", the centroid of the points of the object the
     # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
     action_anchor: Literal["cloud", "object"] = "cloud"
-    # the length positions are measured in (BiDP family): "cloud", the cloud's RMS radius (SIM(3), the
-    # paper's canonicalization); "fixed", one length, the training clouds' mean RMS radius. A table-top
-    # scene is never rescaled, but placing one object elsewhere changes the whole cloud's radius, and
-    # with it every offset the network predicts (pull_drawer: +-10 %, a centimetre on a 10 cm offset)
-    action_scale: Literal["cloud", "fixed"] = "cloud"
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -110,8 +105,6 @@ class PolicyConfig(Strict):
         if self.action_anchor == "object" and (self.observation != "object" or self.family == "dp3"):
             raise ValueError("action_anchor 'object' needs the labelled object cloud (observation 'object') "
                              "and an equivariant policy (family bidp or equibot)")
-        if self.action_scale == "fixed" and self.family == "dp3":
-            raise ValueError("action_scale 'fixed' replaces the SIM(3) encoder's scale; family 'dp3' has none")
         equivariant = self.family in ("bidp", "equibot")
         if equivariant != (self.encoder.kind == "sim3_vn"):
             raise ValueError(f"family {self.family!r} needs encoder kind "

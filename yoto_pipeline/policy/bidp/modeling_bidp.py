@@ -73,8 +73,6 @@ class BiDPPolicy(DiffusionPolicy):
         # per predicted step and group, the object index its position is measured from (-1 the cloud
         # centroid); set from the store before the normalizer fit (set_anchors), saved with the weights
         self.register_buffer("step_anchor", torch.full((S, G), -1, dtype=torch.long))
-        # the length of action_scale "fixed" (fitted with the normalizer)
-        self.register_buffer("fixed_scale", torch.ones(()))
 
     @property
     def needs_labels(self) -> bool:
@@ -85,9 +83,6 @@ class BiDPPolicy(DiffusionPolicy):
         key = prefix + "step_anchor"
         if key not in state_dict and self.config.action_anchor == "cloud":
             state_dict[key] = self.step_anchor.clone()
-        key = prefix + "fixed_scale"   # checkpoints from before action_scale measured in the cloud's radius
-        if key not in state_dict and self.config.action_scale == "cloud":
-            state_dict[key] = self.fixed_scale.clone()
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def set_anchors(self, step_anchor) -> None:
@@ -114,12 +109,6 @@ class BiDPPolicy(DiffusionPolicy):
         idx = (self.step_anchor + 1).reshape(-1)
         return obj_c[:, idx].reshape(B, S, G, 3)
 
-    def _scale(self, code: EquivariantCode) -> torch.Tensor:
-        """(B,) the length positions are measured in (config action_scale)."""
-        if self.config.action_scale == "fixed":
-            return self.fixed_scale.expand(code.scale.shape[0])
-        return code.scale
-
     # ------------------------------------------------------------------ frames
     @staticmethod
     def _reference(state: torch.Tensor) -> torch.Tensor:
@@ -141,7 +130,7 @@ class BiDPPolicy(DiffusionPolicy):
     def _frame_actions(self, feats: torch.Tensor, code: EquivariantCode, centres: torch.Tensor) -> torch.Tensor:
         """(B, S, G, 10) world features -> (B, S, G, 9) [pos, col1, col2] in the frame ((pos - anchor) / s)."""
         B, S, G, _ = feats.shape
-        pos = (feats[..., 0:3] - centres) / self._scale(code)[:, None, None, None]
+        pos = (feats[..., 0:3] - centres) / code.scale[:, None, None, None]
         vecs = torch.stack([pos, feats[..., 3:6], feats[..., 6:9]], dim=-2)     # (B, S, G, 3, 3)
         return self._into(code.frame, vecs).reshape(B, S, G, 9)
 
@@ -149,7 +138,7 @@ class BiDPPolicy(DiffusionPolicy):
         """(B, 26) -> (B, 2, 9) [pos, col1, col2] of each arm's TCP in the frame."""
         B = state.shape[0]
         st = state.reshape(B, 2, ARM_STATE)
-        pos = (st[..., 0:3] - code.center[:, None]) / self._scale(code)[:, None, None]
+        pos = (st[..., 0:3] - code.center[:, None]) / code.scale[:, None, None]
         vecs = torch.stack([pos, st[..., 3:6], st[..., 6:9]], dim=-2)            # (B, 2, 3, 3)
         return self._into(code.frame, vecs).reshape(B, 2, 9)
 
@@ -200,17 +189,13 @@ class BiDPPolicy(DiffusionPolicy):
         x = x.reshape(B, S, G, 10)
         v = x[..., :9] * (SPREAD * self.act_std) + self.act_mean
         vecs = self._out(code.frame, v.reshape(B, S, G, 3, 3))
-        pos = vecs[..., 0, :] * self._scale(code)[:, None, None, None] + centres
+        pos = vecs[..., 0, :] * code.scale[:, None, None, None] + centres
         grip = (x[..., 9:10] + 1.0) / 2.0
         return torch.cat([pos, vecs[..., 1, :], vecs[..., 2, :], grip], dim=-1)
 
     def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
              labels: torch.Tensor | None) -> None:
         acts, sts = [], []
-        if self.config.action_scale == "fixed":
-            scales = [self.encoder.pose(points[i:i + FIT_CHUNK], reference=self._reference(state[i:i + FIT_CHUNK]))[1]
-                      for i in range(0, points.shape[0], FIT_CHUNK)]
-            self.fixed_scale.copy_(torch.cat(scales).mean())
         for i in range(0, points.shape[0], FIT_CHUNK):
             pts = points[i:i + FIT_CHUNK]
             center, scale, frame = self.encoder.pose(pts, reference=self._reference(state[i:i + FIT_CHUNK]))
