@@ -82,6 +82,12 @@ class ExtractionConfig:
     arrival_search_s: float = 0.4      # within this of the threshold crossings
     arrival_lead_s: float = 0.05       # the fit starts this long before the departure crossing
     arrival_min_fraction: float = 0.6  # and lasts at least this fraction of the crossings' span
+    # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
+    # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
+    # the hand moving (the fitted centre shifts by 5-10 mm as the fingers open), and the arrival fit
+    # stops there. A grasp is not cut so: the fingers start closing while the hand still arrives.
+    opening_m_s: float = 0.05
+    opening_min_m: float = 0.01
     pose_window_s: float = 0.4         # keypose averaging and step windows (within the pauses)
     grip_min_run_s: float = 0.35       # shorter open/closed runs are flicker
     grip_settle_s: float = 0.3         # a motion starting this soon after a grip change...
@@ -140,6 +146,8 @@ class HandMotion:
     grip: np.ndarray           # (T,) 0/1 debounced
     oriented: np.ndarray | None = None  # (T,) observed on at least three lifted markers: two fix the
                                         # position but leave the roll about their line free
+    opening: np.ndarray | None = None   # (T,) the fingers opening (ExtractionConfig.opening_m_s); None for
+                                        # a track without an articulation
 
     def rotation(self, f: int) -> np.ndarray:
         return Rotation.from_quat(self.quat[f]).as_matrix()
@@ -238,7 +246,27 @@ def hand_motion(track: Any, fps: float, hand: str, cfg: ExtractionConfig = Extra
         observed = valid.copy()
         oriented = valid.copy()
     return HandMotion(hand, valid, observed, pos, q, raw_pos, raw_q, med_pos, med_q, speed, angular, floor_v, floor_w,
-                      noise_m, noise_rad, activity, grip, oriented)
+                      noise_m, noise_rad, activity, grip, oriented, _opening(track, n, fps, w, cfg))
+
+
+def _opening(track: Any, n: int, fps: float, window: int, cfg: ExtractionConfig) -> np.ndarray | None:
+    """(T,) frames of the runs where the fitted reach (articulation[:, 0], m) grows at least
+    cfg.opening_m_s, by cfg.opening_min_m over the run: the fingers opening (a glitch of the fit
+    grows it for a frame or two, by less). None without an articulation."""
+    art = getattr(track, "articulation", None)
+    if art is None or np.ndim(art) != 2 or len(art) != n:
+        return None
+    reach = np.asarray(art, float)[:, 0]
+    seen = np.isfinite(reach)
+    if seen.sum() < 2:
+        return None
+    reach = median_filter(_fill(reach[:, None], seen)[:, 0], size=window, mode="mirror")
+    rising = np.gradient(reach) * fps >= cfg.opening_m_s
+    out = np.zeros(n, bool)
+    for a, b in _runs(rising):
+        if reach[min(b, n - 1)] - reach[max(a - 1, 0)] >= cfg.opening_min_m:
+            out[a:b] = True
+    return out
 
 
 # --------------------------------------------------------------------------- motion segments
@@ -455,8 +483,28 @@ def refine_arrivals(motions: list[Motion], movers: list[HandMotion], n: int, fps
         earliest = out[-1].end if out else 0
         lo = max(earliest, mo.start - int(round(cfg.arrival_lead_s * fps)))
         hi = min(ordered[i + 1].start if i + 1 < len(ordered) else n, mo.end + pad)
+        onset = opening_onset(movers, mo, hi)
+        if onset is not None:
+            hi = onset + 1
         out.append(refine_arrival(movers, mo, lo, hi, fps, cfg, earliest) if hi - lo > 6 else mo)
     return out
+
+
+def opening_onset(movers: list[HandMotion], motion: Motion, hi: int) -> int | None:
+    """The first frame before hi where a mover's fingers start to open once the move has slowed to
+    half its peak activity (a release at the arrival), or None."""
+    span = np.arange(motion.start, min(motion.end, hi))
+    if not len(span):
+        return None
+    activity = np.max([m.activity for m in movers], axis=0)
+    top = int(span[np.argmax(activity[span])])
+    slowed = np.flatnonzero(activity[top:hi] < 0.5 * activity[top])
+    if not len(slowed):
+        return None
+    first = top + int(slowed[0])
+    onsets = [first + int(np.argmax(m.opening[first:hi])) for m in movers
+              if m.opening is not None and m.opening[first:hi].any()]
+    return min(onsets) if onsets else None
 
 
 def _move_tracks(movers: list[HandMotion], t: np.ndarray, ref: int) -> list[tuple[np.ndarray, np.ndarray]]:
