@@ -296,3 +296,42 @@ def test_arrival_of_a_slow_move_with_jitter_at_the_end_comes_from_the_minimum_je
     assert len(seg) == 1 and abs(seg[0].end - end) >= 3, seg
     fitted = refine_arrivals(seg, [m], n, fps, cfg)
     assert len(fitted) == 1 and abs(fitted[0].end - end) <= 1 and abs(fitted[0].start - start) <= 1, fitted
+
+
+def test_release_arrival_is_fitted_before_the_fingers_open():
+    """A move that ends in a release: as the fingers open the fitted reach grows and the fitted
+    centre slides on 20 mm along the move although the hand is still (the tracker's: 5-20 mm). The
+    arrival fit stops where the opening sets in (the reach growing by 1 cm or more, fast), so the
+    arrival stays on its frame; fitted over the opening as well, it comes out late."""
+    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
+                                                 refine_arrivals)
+    fps, n, start, end = 20.0, 120, 30, 60
+    rng = np.random.default_rng(1)
+    t = np.arange(n)
+
+    def ramp(t0, t1):
+        tau = np.clip((t - t0) / (t1 - t0), 0, 1)
+        return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+    opening = ramp(end + 1, end + 9)
+    move = np.array([0.15, -0.05, -0.06])
+    # the real case: the centre shifts on along the move as the fingers open (pour_water's releases)
+    pos = (np.outer(ramp(start, end), move) + np.outer(opening, 0.02 * move / np.linalg.norm(move))
+           + [0.1, 0.2, 0.2] + rng.normal(0, 0.0005, (n, 3)))
+    track = HandTrack.empty(n)
+    track.center_3d[:] = pos
+    track.rotation[:] = np.eye(3)
+    track.detected[:] = True
+    track.articulation[:] = np.column_stack([0.03 + 0.05 * opening, np.full(n, 0.05), np.full(n, 0.8)])
+    track.articulation[:, 0] += rng.normal(0, 0.001, n)
+    cfg = ExtractionConfig()
+    m = hand_motion(track, fps, "R", cfg)
+    assert m.opening is not None and m.opening[end + 2:end + 8].all() and not m.opening[:end].any()
+    seg = motion_segments(m.activity, fps, cfg, movers=[m])
+    assert len(seg) == 1, seg
+    fitted = refine_arrivals(seg, [m], n, fps, cfg)
+    assert abs(fitted[0].end - end) <= 1, fitted
+    track.articulation[:] = np.nan             # the same track without its articulation: no cut
+    blind = hand_motion(track, fps, "R", cfg)
+    assert blind.opening is None
+    assert refine_arrivals(seg, [blind], n, fps, cfg)[0].end - end >= 3
