@@ -84,7 +84,7 @@ class ExtractionConfig:
     arrival_min_fraction: float = 0.6  # and lasts at least this fraction of the crossings' span
     # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
     # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
-    # the hand moving (the fitted centre shifts by 5-10 mm as the fingers open), and the arrival fit
+    # the hand moving (the fitted centre shifts by 5-20 mm as the fingers open), and the arrival fit
     # stops there. A grasp is not cut so: the fingers start closing while the hand still arrives.
     opening_m_s: float = 0.05
     opening_min_m: float = 0.01
