@@ -320,3 +320,13 @@ def test_groundtruth_file_is_compact_json(pick_clip):
     raw, _ = pick_clip
     text = raw.groundtruth_path.read_text()
     assert json.loads(text)["task"] == "pick_box" and "\n" not in text
+
+
+def test_nothing_sleeps_in_the_demonstration(pick_task):
+    """The demonstration carries objects by writing their poses, which sleeping trees do not follow
+    (with sleeping on, the re-rendered pour_water and open_box demonstrations changed and their
+    replays from the video failed): the workcell sleeps, the demonstration's scene does not."""
+    import mujoco
+    sleep = mujoco.mjtEnableBit.mjENBL_SLEEP
+    assert pick_task.workcell.physics.sleep and build_scene(pick_task).model.opt.enableflags & sleep
+    assert not DemoSimulation(pick_task).model.opt.enableflags & sleep

@@ -100,6 +100,10 @@ def demo_model_xml(scene: Scene) -> str:
         for child in list(el):
             if any(str(v).startswith(prefixes) for v in child.attrib.values()):
                 el.remove(child)
+    # the demonstration carries objects by writing their poses, which sleeping trees (the workcell's
+    # physics.sleep) do not follow: nothing sleeps here
+    for flag in root.iter("flag"):
+        flag.set("sleep", "disable")
     probe = probe_half_sizes(scene.task.workcell.robot.gripper)
     asset = root.find("asset")
     if asset is None:
