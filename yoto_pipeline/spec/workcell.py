@@ -111,7 +111,8 @@ class PhysicsSpec(Strict):
     solver: Literal["Newton", "CG", "PGS"] = "Newton"
     iterations: PositiveInt = 50
     sleep: bool = Field(False, description="MuJoCo's sleeping islands: a settled object (and what rests in it) "
-                        "leaves the pipeline until something awake touches it; exact while it sleeps")
+                        "leaves the pipeline until something awake touches it, its speeds below "
+                        "sleep_tolerance dropped; the servo-driven arms never sleep")
     sleep_tolerance: PositiveFloat = Field(1e-3, description="joint speed (m/s, rad/s) below which a tree may sleep")
     contact_friction: Vec3 = (1.0, 0.05, 0.001)
     contact_solref: tuple[float, float] = (0.01, 1.0)
