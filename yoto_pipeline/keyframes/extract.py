@@ -478,25 +478,26 @@ def refine_arrivals(motions: list[Motion], movers: list[HandMotion], n: int, fps
     next one's departure (at most pose_window_s + arrival_search_s beyond its own ends)."""
     pad = int(round((cfg.pose_window_s + cfg.arrival_search_s) * fps))
     ordered = sorted(motions, key=lambda m: m.start)
+    activity = np.max([m.activity for m in movers], axis=0)
     out: list[Motion] = []
     for i, mo in enumerate(ordered):
         earliest = out[-1].end if out else 0
         lo = max(earliest, mo.start - int(round(cfg.arrival_lead_s * fps)))
         hi = min(ordered[i + 1].start if i + 1 < len(ordered) else n, mo.end + pad)
-        onset = opening_onset(movers, mo, hi)
+        onset = opening_onset(movers, activity, mo, hi)
         if onset is not None:
             hi = onset + 1
         out.append(refine_arrival(movers, mo, lo, hi, fps, cfg, earliest) if hi - lo > 6 else mo)
     return out
 
 
-def opening_onset(movers: list[HandMotion], motion: Motion, hi: int) -> int | None:
+def opening_onset(movers: list[HandMotion], activity: np.ndarray, motion: Motion, hi: int) -> int | None:
     """The first frame before hi where a mover's fingers start to open once the move has slowed to
-    half its peak activity (a release at the arrival), or None."""
+    half its peak activity (activity: the movers' largest, per frame; a release at the arrival), or
+    None."""
     span = np.arange(motion.start, min(motion.end, hi))
     if not len(span):
         return None
-    activity = np.max([m.activity for m in movers], axis=0)
     top = int(span[np.argmax(activity[span])])
     slowed = np.flatnonzero(activity[top:hi] < 0.5 * activity[top])
     if not len(slowed):
