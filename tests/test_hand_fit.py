@@ -212,3 +212,55 @@ def test_cut_markers_weigh_less_than_whole_ones():
     whole = glove.marker_layout(shape, "R") @ R.T + t + rng.normal(0, 0.001, (6, 3))
     a, b = fit_hand(whole, "R"), fit_hand(whole, "R", quality=np.full(6, 0.9))
     np.testing.assert_allclose(a.position, b.position, atol=1e-12)
+
+
+def test_a_closed_hand_whose_cut_markers_outweigh_the_whole_one_is_fitted_on_their_rays():
+    """pour_water's hand round the mug's handle: the wrist whole, three tips cut by the handle and
+    lifted centimetres off along their viewing rays (a cut blob's centroid differs between the two
+    views), the thumb and index tip hidden. Fitted frame by frame on those depths the hand turns
+    and its centre sits a centimetre off; over the closed run the tracker drops the cut markers'
+    depth and keeps their rays, and the centre comes within a few millimetres. Where the whole
+    markers outweigh the cut ones, the frame's inputs are left as they are."""
+    from dataclasses import replace as _replace
+
+    from yoto_pipeline.perception.tracks import TrackingConfig, _cut_markers_as_rays, _hold_grasp_shapes
+
+    rng = np.random.default_rng(5)
+    cam_R, cam_t = np.eye(3), np.zeros(3)                      # the left camera at the origin, looking +z
+    cfg = TrackingConfig()
+    plain_err, held_err = [], []
+    for seed in range(6):
+        R, _, _ = _pose(seed)
+        t = np.array([0.0, 0.0, 0.7]) + rng.uniform(-0.05, 0.05, 3)
+        shape = glove.HandShape(0.025, 0.046, 55.0)             # fingers curled round a handle
+        true = glove.marker_layout(shape, "R") @ R.T + t
+        n = 20
+        fits, inputs = {}, {}
+        prior = fit_hand(true, "R")
+        quality = np.array([0.92, 0.0, 0.0, 0.25, 0.27, 0.22])
+        bias = np.array([-0.03, 0.02, 0.025])                    # each cut tip's depth error (m)
+        for f in range(n):
+            pts = true + rng.normal(0, 0.0003, (6, 3))
+            pts[[1, 2]] = np.nan
+            for m, b in zip((3, 4, 5), bias):
+                pts[m] = pts[m] * (1 + b / np.linalg.norm(pts[m]))
+            fit = fit_hand(pts, "R", prior, cfg.hand_fit, None, np.zeros(3), quality)
+            assert fit is not None, f"seed {seed} frame {f}: no fit"
+            fits[f], inputs[f] = fit, (pts, None, quality)
+            prior = fit
+        plain_err.append(np.median([np.linalg.norm(fits[f].position - t) for f in range(n)]))
+        _hold_grasp_shapes(fits, inputs, np.ones(n, bool), "R", cfg, 20.0, cam_R, cam_t)
+        held_err.append(np.median([np.linalg.norm(fits[f].position - t) for f in range(n)]))
+        # the rays go through the lifted points: the fit explains them laterally
+        pts0, rays, _ = (*_cut_markers_as_rays(*inputs[0], cfg.hand_fit, cam_R, cam_t), None)
+        assert np.isnan(pts0[[3, 4, 5]]).all() and np.isfinite(pts0[0]).all()
+        uv = rays[-1].uv[3]
+        np.testing.assert_allclose(uv, inputs[0][0][3, :2] / inputs[0][0][3, 2], atol=1e-12)
+    assert np.median(plain_err) > 0.01, plain_err
+    assert max(held_err) < 0.004, held_err
+    # whole markers outweighing the cut ones: nothing changes
+    pts = true.copy()
+    pts[[1, 2]] = np.nan
+    assert _cut_markers_as_rays(pts, None, np.array([0.9, 0.0, 0.0, 0.9, 0.9, 0.3]), cfg.hand_fit,
+                                cam_R, cam_t) is None
+    assert _cut_markers_as_rays(pts, None, np.full(6, 0.9), _replace(cfg.hand_fit), cam_R, cam_t) is None

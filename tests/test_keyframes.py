@@ -335,3 +335,34 @@ def test_release_arrival_is_fitted_before_the_fingers_open():
     blind = hand_motion(track, fps, "R", cfg)
     assert blind.opening is None
     assert refine_arrivals(seg, [blind], n, fps, cfg)[0].end - end >= 3
+
+
+def test_a_hand_hidden_before_the_arrival_does_not_time_it():
+    """flip_basket's tracks around its keyframe 2 (frames 40-110 of the synthetic demonstration,
+    recorded from the tracker; the truth's arrival is frame 80): both hands carry the basket, the
+    right one goes behind it mid-move, its last frames in view 20-40 mm off, then only its wrist is
+    seen. The arrival is fitted on the hand observed there; with the hidden hand's frames in the fit
+    as well it came 3 frames late."""
+    from dataclasses import replace as _replace
+
+    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
+                                                 refine_arrivals)
+    rec = np.load(ROOT / "tests" / "fixtures" / "flip_basket_hidden_hand_tracks.npz")
+    fps, lo, truth = 20.0, 40, 80
+    cfg = ExtractionConfig()
+    movers = []
+    for hand in ("L", "R"):
+        track = HandTrack.empty(len(rec[f"{hand}_center_3d"]))
+        for key in ("center_3d", "rotation", "keypoints_3d", "grip", "articulation", "detected"):
+            setattr(track, key, rec[f"{hand}_{key}"].astype(getattr(track, key).dtype))
+        movers.append(hand_motion(track, fps, hand, cfg))
+    n = len(movers[0].valid)
+    wl, wr = (m.observed.astype(float) + 1e-3 for m in movers)
+    joint = (wl * movers[0].activity + wr * movers[1].activity) / (wl + wr)
+    seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
+    assert len(seg) == 1, seg
+    assert not movers[1].observed[seg[0].end - 6:seg[0].end + 6].any()
+    fitted = refine_arrivals(seg, movers, n, fps, cfg)
+    assert abs(fitted[0].end + lo - truth) <= 1, fitted
+    every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_observed_fraction=0.0))
+    assert every[0].end + lo - truth >= 3, every

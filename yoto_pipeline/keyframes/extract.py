@@ -82,6 +82,8 @@ class ExtractionConfig:
     arrival_search_s: float = 0.4      # within this of the threshold crossings
     arrival_lead_s: float = 0.05       # the fit starts this long before the departure crossing
     arrival_min_fraction: float = 0.6  # and lasts at least this fraction of the crossings' span
+    arrival_observed_fraction: float = 0.5  # on the movers observed on this fraction of the frames around
+                                            # the arrival crossing (all of them where none is)
     # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
     # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
     # the hand moving (the fitted centre shifts by 5-20 mm as the fingers open), and the arrival fit
@@ -450,7 +452,12 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
     # smoothing widens that: a fit much shorter than the crossings is a fit to a tracking swing
     min_len = max(2, int(round(cfg.min_motion_s * fps)), int(cfg.arrival_min_fraction * (motion.end - motion.start)))
     t = np.arange(lo, hi)
-    tracks = _move_tracks(movers, t, motion.start)
+    # a mover that is not observed where the move ends cannot time the arrival: the few frames it
+    # shows of the move's start only pull the fit (flip_basket: the right hand goes behind the
+    # basket mid-move, its last frames 20-40 mm off, and the arrival came 3 frames late)
+    around = np.arange(max(lo, motion.end - reach), min(hi, motion.end + reach + 1))
+    seen = [m for m in movers if len(around) and m.observed[around].mean() >= cfg.arrival_observed_fraction]
+    tracks = _move_tracks(seen or movers, t, motion.start)
     if not tracks:
         return motion
     ends = range(max(lo + min_len, motion.end - reach), min(hi - 1, motion.end + reach) + 1)

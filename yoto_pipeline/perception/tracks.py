@@ -550,34 +550,86 @@ def _complete_with_model(measured: np.ndarray, filled: np.ndarray, fits: dict[in
     return out
 
 
+def _cut_markers_as_rays(pts: np.ndarray, rays: Any, quality: np.ndarray, fit_cfg: HandFitConfig,
+                         cam_R: np.ndarray, cam_t: np.ndarray) -> tuple[np.ndarray, Any] | None:
+    """The frame's fit inputs with its cut markers' depth dropped, where cut markers outweigh the whole
+    ones: each lifted marker below hand_fit.full_quality becomes the left-view ray through it (its
+    stereo point lies on that ray within the lift's reprojection tolerance). None where nothing
+    changes (no cut marker lifted, no whole one, or the whole ones outweigh the cut ones).
+
+    A cut blob's centroid differs between the two views, so its stereo depth is off by centimetres
+    while its place across the view stays within a few pixels; the fit already weighs it down by its
+    quality, which suffices while whole markers carry the fit. Where the cut ones outweigh them
+    (pour_water's hand round the mug's handle: the whole wrist and three tips cut by the handle,
+    lifted 14-31 mm too deep) the fit follows their depths: the hand turned 7 deg, the centre 11 mm
+    low through the lift."""
+    lifted = np.isfinite(pts).all(axis=1)
+    q = np.nan_to_num(np.asarray(quality, float), nan=fit_cfg.full_quality)
+    cut = lifted & (q < fit_cfg.full_quality)
+    whole = lifted & ~cut
+    if not cut.any() or not whole.any():
+        return None
+    weight = np.clip(q / fit_cfg.full_quality, fit_cfg.min_quality_weight, 1.0)
+    if weight[cut].sum() <= weight[whole].sum():
+        return None
+    Xc = pts[cut] @ cam_R.T + cam_t
+    uv = np.full((N_KEYPOINTS, 2), np.nan)
+    uv[cut] = Xc[:, :2] / Xc[:, 2:3]
+    out = pts.copy()
+    out[cut] = np.nan
+    prev = [] if rays is None else ([rays] if isinstance(rays, Rays) else list(rays))
+    return out, prev + [Rays(uv, cam_R, cam_t)]
+
+
 def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple], grip: np.ndarray, hand: str,
-                       cfg: TrackingConfig, fps: float, centre: np.ndarray | None = None) -> None:
-    """Refit the frames of every closed run of a hand that lift neither the thumb nor the pinky tip,
-    with the articulation held at the run's median (TrackingConfig.hold_grasp_shape); fits are
-    replaced in place where the refit succeeds."""
+                       cfg: TrackingConfig, fps: float, cam_R: np.ndarray, cam_t: np.ndarray) -> None:
+    """Refit every closed run of a hand (TrackingConfig.hold_grasp_shape); fits are replaced in place
+    where a refit succeeds.
+
+    1. Frames whose cut markers outweigh the whole ones are refitted without the cut markers' depth
+       (_cut_markers_as_rays), each from the previous frame's fit.
+    2. The articulation is held at the median of the run's fits after grasp_shape_settle_s of fingers
+       still closing and before the last grasp_shape_settle_s, where the fingers may already be
+       opening for the release; the frames in between that show neither the thumb nor the pinky tip
+       whole (a cut tip does not show the reach) are refitted with it."""
     settle = int(round(cfg.grasp_shape_settle_s * fps))
     min_len = max(2, int(round(cfg.grasp_shape_min_s * fps)))
-    held = replace(cfg.hand_fit, prior_weight_m=cfg.grasp_shape_weight_m)
+    loose = replace(cfg.hand_fit, min_lifted_with_rays=1)     # one whole marker and the cut ones' rays
+    held = replace(loose, prior_weight_m=cfg.grasp_shape_weight_m)
+    centre = -cam_R.T @ cam_t
     change = np.flatnonzero(np.diff(grip.astype(np.int8))) + 1
     starts, ends = np.concatenate([[0], change]), np.concatenate([change, [len(grip)]])
     for a, b in zip(starts, ends):
         if not grip[a] or b - a < min_len:
             continue
-        shapes = [fits[t].shape for t in range(a + settle, b) if fits.get(t) is not None]
-        if len(shapes) < min_len // 2:
-            continue
-        shape = np.median(shapes, axis=0)
+        frames = [t for t in range(a, b) if fits.get(t) is not None and t in inputs]
+        adjusted: dict[int, tuple] = {}
         prior = None
-        for t in range(a + settle, b):
-            fit = fits.get(t)
-            if fit is None or t not in inputs:
-                continue
+        for t in frames:
             pts, rays, quality = inputs[t]
-            if np.isfinite(pts[[THUMB_TIP, PINKY_TIP]]).all(axis=1).any():
+            cut = _cut_markers_as_rays(pts, rays, quality, cfg.hand_fit, cam_R, cam_t)
+            if cut is None:
+                prior = fits[t]
+                continue
+            adjusted[t] = (*cut, quality)
+            refit = fit_hand(cut[0], hand, prior if prior is not None else fits[t], loose, cut[1], centre, quality)
+            if refit is not None:
+                fits[t] = refit
+            prior = fits[t]
+        middle = [t for t in frames if a + settle <= t < b - settle]
+        if len(middle) < min_len // 2:
+            continue
+        shape = np.median([fits[t].shape for t in middle], axis=0)
+        prior = None
+        for t in middle:
+            pts, rays, quality = adjusted.get(t, inputs[t])
+            whole = np.isfinite(pts).all(axis=1) & (np.nan_to_num(quality) >= cfg.hand_fit.full_quality)
+            if whole[[THUMB_TIP, PINKY_TIP]].any():
                 prior = None
                 continue
-            start = replace(prior if prior is not None else fit, shape=shape)
-            refit = fit_hand(pts, hand, start, held, rays, centre, quality)
+            start = replace(prior if prior is not None else fits[t], shape=shape)
+            refit = fit_hand(pts, hand, start, held if t in adjusted else replace(cfg.hand_fit,
+                             prior_weight_m=cfg.grasp_shape_weight_m), rays, centre, quality)
             if refit is not None:
                 fits[t] = prior = refit
 
@@ -834,7 +886,7 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     if fits_wanted and cfg.hold_grasp_shape:
         for hand in HANDS:
             grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
-            _hold_grasp_shapes(fits[hand], fit_inputs[hand], grip, hand, cfg, fps, rig.t_world_cam)
+            _hold_grasp_shapes(fits[hand], fit_inputs[hand], grip, hand, cfg, fps, cam_R, cam_t)
     max_gap = max(0, int(round(cfg.max_gap_s * fps)))
     hands: dict[str, HandTrack] = {}
     all_drop: list[tuple[str, int, int]] = []
