@@ -186,6 +186,14 @@ def test_a_grasp_a_millimetre_into_the_table_is_raised_above_it():
     assert motion.passed and [1, "L"] in [r[:2] for r in motion.diagnostics["raised_above_table"]]
     z = np.array(motion.keyposes[1]["L"].T_world)[2, 3]
     assert z == pytest.approx(poses[1, 0, 2, 3] + up / 1e3, abs=1e-6)
+    # the floor is part of the execution: an executor with it runs the raised target and reports it,
+    # one without it (the teaching's own keyposes) runs the keyposes as given
+    floored = BimanualExecutor(scene, virtual_floor=True).run(seq[:2])
+    assert [r[:2] for r in floored.raised] == [[1, "L"]] and floored.raised[0][2] == pytest.approx(up)
+    np.testing.assert_allclose(floored.executed[1].targets["L"].pose, out[1].targets["L"].pose)
+    plain = BimanualExecutor(scene).run(seq[:2])
+    assert plain.raised == []
+    np.testing.assert_allclose(plain.executed[1].targets["L"].pose, seq[1].targets["L"].pose)
     deep = _with_pose(reference_keyframes(LID), 0, "L", (0.0, 0.0, -0.2))
     scene = build_scene(LID)
     poses, _ = camera_to_world(deep, calibration(LID.workcell.camera).T_world_camera)

@@ -37,7 +37,6 @@ from ..dataset.writer import poses_to_states
 from ..motion.errors import MotionError
 from ..motion.executor import BimanualExecutor
 from ..motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames
-from ..motion.table_clearance import keep_above_table
 from ..perception.errors import PerceptionError
 from ..policy.errors import PolicyError
 from ..policy.inference import LoadedPolicy, PolicyPlan
@@ -154,8 +153,7 @@ def run_trial(task: LoadedTask, injected: InjectedMotion, policy: LoadedPolicy, 
         video(0, data)   # the start, so that a trial whose first move is refused still shows its scene
     try:
         scored = execute_dense_scored if plan.kind == "dense" else execute_scored
-        executor = BimanualExecutor(scene)
-        keyframes, _ = keep_above_table(executor, keyframes, {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS})
+        executor = BimanualExecutor(scene, virtual_floor=True)
         result, substeps = scored(task, scene, keyframes, data, on_frame=rec.on_frame if video else None,
                                   frame_every=dense_every if video else 0, on_keyframe=rec.on_keyframe,
                                   executor=executor)

@@ -38,6 +38,7 @@ from .ik import ArmIK, IKResult, arm_solvers, pose_error
 from .keyposes import BimanualKeyframe
 from .linear import plan_linear
 from .planner import JointPathPlanner, PlanQuery
+from .table_clearance import keep_above_table
 from .trajectory import JointLimits, plan_joint_trajectory, synchronize
 
 KeyframeCallback = Callable[[int, mujoco.MjData], "bool | None"]
@@ -104,6 +105,8 @@ class ExecutionResult:
     stepping_wall_time_s: float
     final_holding: dict[str, str | None] = field(default_factory=dict)
     final_flips: dict[str, bool] = field(default_factory=dict)
+    executed: list[BimanualKeyframe] = field(default_factory=list)   # the keyframes as run (virtual floor applied)
+    raised: list[list] = field(default_factory=list)   # [keyframe, arm, raised mm] per target the floor raised
 
     @property
     def completed(self) -> bool:
@@ -153,8 +156,13 @@ class BimanualExecutor:
                  stop_on_collision: bool = True, plan_around_collisions: bool = True,
                  linear_when_holding: bool = True, velocity_feedforward: bool = True,
                  jaw_symmetric: bool = True, collision_step_rad: float = 0.01,
-                 retreat_m: float = 0.04, approach_m: float = 0.04, monitor_every: int = 10, seed: int = 0):
+                 retreat_m: float = 0.04, approach_m: float = 0.04, monitor_every: int = 10, seed: int = 0,
+                 virtual_floor: bool = False):
         self.scene = scene
+        # keyposes that would bring a gripper within a few mm of the table are raised before they are
+        # run (motion.table_clearance): for keyposes read from a video, carried to a new placement
+        # or predicted by a policy; the teaching's own are run as given
+        self.virtual_floor = bool(virtual_floor)
         cell = scene.task.workcell
         self.cell = cell
         self.solvers = solvers or arm_solvers(cell)
@@ -672,6 +680,11 @@ class BimanualExecutor:
         grip_act = scene.gripper_actuator
         q_cmd = {a: np.array(data.ctrl[act[a]], float) for a in ARMS}
         grip_state = {a: "open" if data.ctrl[grip_act[a]] >= 0.5 * self.max_opening else "closed" for a in ARMS}
+        raised: list[list] = []
+        if self.virtual_floor:
+            keyframes, raised = keep_above_table(self, list(keyframes),
+                                                 {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS},
+                                                 start_grips=dict(grip_state))
         holding = {a: (holding or {}).get(a) for a in ARMS}
         last_object: dict[str, str | None] = dict(holding)
         flip_state: dict[str, bool] = {a: bool((flips or {}).get(a, False)) for a in ARMS}  # jaw half-turn of each arm's last target
@@ -838,7 +851,7 @@ class BimanualExecutor:
 
         return ExecutionResult(reports, failures, len(keyframes), stopped, float(data.time) - sim0,
                                time.perf_counter() - wall0, counters["steps"], counters["step_wall"],
-                               dict(holding), dict(flip_state))
+                               dict(holding), dict(flip_state), list(keyframes), raised)
 
 
 def execute(scene, keyframes: list[BimanualKeyframe], data: mujoco.MjData | None = None, **kwargs) -> ExecutionResult:

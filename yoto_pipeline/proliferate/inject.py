@@ -40,7 +40,6 @@ from ..artifacts import atomic_write_text
 from ..keyframes.model import Keyframes
 from ..motion.executor import BimanualExecutor, ExecutionResult
 from ..motion.keyposes import ArmTarget, BimanualKeyframe, rigid_objects, scene_frames
-from ..motion.table_clearance import keep_above_table
 from ..oracle import teaching_instances
 from ..spec.loader import LoadedTask
 from ..world.camera import calibration
@@ -515,7 +514,7 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
     levers = carry_levers(keyframes, poses, frames, anchors, rigid, carries)
     used = sorted({f for row in anchors for f in row.values() if f != WORLD}
                   | {lv[0] for row in levers for lv in row.values() if lv is not None})
-    executor = BimanualExecutor(scene)
+    executor = BimanualExecutor(scene, virtual_floor=True)
     home_q = scene.home_q
     home_tcp = {a: executor.solvers[a].fk(home_q[a]) for a in ARMS}
 
@@ -529,12 +528,12 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
         data = scene.make_data()
         recorder = VideoRecorder(scene) if video and out_dir is not None else None
         frame_every = max(1, int(round(0.2 / scene.model.opt.timestep)))
-        sequence, raised = keep_above_table(executor, bimanual(poses, keyframes, anchors, split), home_q)
-        for k, a, _ in raised:   # the injected motion records (and rollouts carry) the raised keyposes
-            poses[k, ARMS.index(a)] = sequence[k].targets[a].pose
-        result, substeps = execute_scored(task, scene, sequence, data,
+        result, substeps = execute_scored(task, scene, bimanual(poses, keyframes, anchors, split), data,
                                           on_frame=recorder, frame_every=frame_every if recorder else 0,
                                           executor=executor)
+        raised = result.raised
+        for k, a, _ in raised:   # the injected motion records (and rollouts carry) the raised keyposes
+            poses[k, ARMS.index(a)] = result.executed[k].targets[a].pose
         issues = execution_issues(result, substeps, spec.substeps)
         reports = {r.index: r for r in result.keyframes}
         replay = {"keyframes_executed": len(result.keyframes), "completed": result.completed,

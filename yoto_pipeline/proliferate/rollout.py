@@ -61,7 +61,6 @@ from ..world.render import CAMERAS, RenderError, SceneRenderer
 from ..world.robot import ARMS
 from ..world.scene import build_scene
 from . import ProliferationError, read_report
-from ..motion.table_clearance import keep_above_table
 from .inject import WORLD, InjectedMotion, KeyposeIssue, SubstepReport, VideoRecorder, execute_scored, execution_issues
 
 SCHEMA = "yoto.rollout/1"
@@ -602,14 +601,12 @@ def _execute(task, injected, instances, poses, out_dir, partition_key, grid, vid
     recorder_video = _Video(camera, *VIDEO_SIZE) if video and out_dir is not None else None
     rec = _Recorder(scene, recorder_video, video_every)
     state0 = (rec.tcp_poses(data), rec.openings(data))
-    executor = BimanualExecutor(scene)
-    sequence, raised = keep_above_table(executor, injected.bimanual_keyframes(keyposes),
-                                        {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS})
-    for k, a, _ in raised:   # the arrays record what was executed
-        keyposes[k, ARMS.index(a)] = sequence[k].targets[a].pose
-    result, substeps = execute_scored(task, scene, sequence, data,
+    executor = BimanualExecutor(scene, virtual_floor=True)
+    result, substeps = execute_scored(task, scene, injected.bimanual_keyframes(keyposes), data,
                                       on_frame=rec.on_frame, frame_every=dense_every, on_keyframe=rec.on_keyframe,
                                       executor=executor)
+    for k, a, _ in result.raised:   # the arrays record what was executed
+        keyposes[k, ARMS.index(a)] = result.executed[k].targets[a].pose
     timings["execute_s"] = time.perf_counter() - t2
     issues = execution_issues(result, substeps, spec.substeps)
     length = 0
