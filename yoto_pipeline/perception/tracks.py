@@ -86,9 +86,12 @@ class TrackingConfig:
     # reach is seen only through the middle tip's few-mm offset from the index and ring tips, so it
     # wanders (open_box's dip: 36 mm fitted, 20 true; the hidden thumb then lands 30 mm off and the
     # centre 14). Over each closed run at least grasp_shape_min_s long, the articulation is held at
-    # its median over the run (after grasp_shape_settle_s of fingers still closing), and the frames
-    # of the run that show neither the thumb nor the pinky tip are refitted with it (where either is
-    # lifted, the frame's own fit sees the reach).
+    # its median over the run (after grasp_shape_settle_s of fingers still closing and before the
+    # last grasp_shape_settle_s, where they may be opening already), and the frames of the run that
+    # show neither the thumb nor the pinky tip whole are refitted with it (where either is lifted
+    # whole, the frame's own fit sees the reach). Before that, the run's frames whose markers cut by
+    # the grasped object outweigh the whole ones are refitted on the cut markers' rays
+    # (_cut_markers_as_rays).
     hold_grasp_shape: bool = True
     grasp_shape_settle_s: float = 0.25
     grasp_shape_min_s: float = 0.5
@@ -595,7 +598,8 @@ def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple]
     settle = int(round(cfg.grasp_shape_settle_s * fps))
     min_len = max(2, int(round(cfg.grasp_shape_min_s * fps)))
     loose = replace(cfg.hand_fit, min_lifted_with_rays=1)     # one whole marker and the cut ones' rays
-    held = replace(loose, prior_weight_m=cfg.grasp_shape_weight_m)
+    held = replace(cfg.hand_fit, prior_weight_m=cfg.grasp_shape_weight_m)
+    held_loose = replace(loose, prior_weight_m=cfg.grasp_shape_weight_m)
     centre = -cam_R.T @ cam_t
     change = np.flatnonzero(np.diff(grip.astype(np.int8))) + 1
     starts, ends = np.concatenate([[0], change]), np.concatenate([change, [len(grip)]])
@@ -628,8 +632,7 @@ def _hold_grasp_shapes(fits: dict[int, HandFit | None], inputs: dict[int, tuple]
                 prior = None
                 continue
             start = replace(prior if prior is not None else fits[t], shape=shape)
-            refit = fit_hand(pts, hand, start, held if t in adjusted else replace(cfg.hand_fit,
-                             prior_weight_m=cfg.grasp_shape_weight_m), rays, centre, quality)
+            refit = fit_hand(pts, hand, start, held_loose if t in adjusted else held, rays, centre, quality)
             if refit is not None:
                 fits[t] = prior = refit
 
