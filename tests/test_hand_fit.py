@@ -221,8 +221,6 @@ def test_a_closed_hand_whose_cut_markers_outweigh_the_whole_one_is_fitted_on_the
     and its centre sits a centimetre off; over the closed run the tracker drops the cut markers'
     depth and keeps their rays, and the centre comes within a few millimetres. Where the whole
     markers outweigh the cut ones, the frame's inputs are left as they are."""
-    from dataclasses import replace as _replace
-
     from yoto_pipeline.perception.tracks import TrackingConfig, _cut_markers_as_rays, _hold_grasp_shapes
 
     rng = np.random.default_rng(5)
@@ -252,7 +250,7 @@ def test_a_closed_hand_whose_cut_markers_outweigh_the_whole_one_is_fitted_on_the
         _hold_grasp_shapes(fits, inputs, np.ones(n, bool), "R", cfg, 20.0, cam_R, cam_t)
         held_err.append(np.median([np.linalg.norm(fits[f].position - t) for f in range(n)]))
         # the rays go through the lifted points: the fit explains them laterally
-        pts0, rays, _ = (*_cut_markers_as_rays(*inputs[0], cfg.hand_fit, cam_R, cam_t), None)
+        pts0, rays = _cut_markers_as_rays(*inputs[0], cfg.hand_fit, cam_R, cam_t)
         assert np.isnan(pts0[[3, 4, 5]]).all() and np.isfinite(pts0[0]).all()
         uv = rays[-1].uv[3]
         np.testing.assert_allclose(uv, inputs[0][0][3, :2] / inputs[0][0][3, 2], atol=1e-12)
@@ -263,4 +261,4 @@ def test_a_closed_hand_whose_cut_markers_outweigh_the_whole_one_is_fitted_on_the
     pts[[1, 2]] = np.nan
     assert _cut_markers_as_rays(pts, None, np.array([0.9, 0.0, 0.0, 0.9, 0.9, 0.3]), cfg.hand_fit,
                                 cam_R, cam_t) is None
-    assert _cut_markers_as_rays(pts, None, np.full(6, 0.9), _replace(cfg.hand_fit), cam_R, cam_t) is None
+    assert _cut_markers_as_rays(pts, None, np.full(6, 0.9), cfg.hand_fit, cam_R, cam_t) is None

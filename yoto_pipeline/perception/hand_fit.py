@@ -335,6 +335,13 @@ def _ray_errors(model: np.ndarray, rays: _RayTable, ray_used: np.ndarray) -> np.
     return out
 
 
+def quality_weights(quality: np.ndarray, cfg: HandFitConfig) -> np.ndarray:
+    """(6,) how much each lifted marker's error counts, from its detection quality: quality /
+    full_quality, at most 1, at least min_quality_weight (a marker of unknown quality counts fully)."""
+    q = np.nan_to_num(np.asarray(quality, float), nan=cfg.full_quality)
+    return np.clip(q / cfg.full_quality, cfg.min_quality_weight, 1.0)
+
+
 def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
              config: HandFitConfig | None = None, rays: Rays | Sequence[Rays] | None = None,
              camera_centre: np.ndarray | None = None, quality: np.ndarray | None = None) -> HandFit | None:
@@ -360,10 +367,7 @@ def fit_hand(points: np.ndarray, hand: str, prior: HandFit | None = None,
         u = np.where(used[:, None], pts, 0.0) - np.asarray(camera_centre, float)
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
         depth = (u, float(cfg.depth_weight))
-    weight = None
-    if quality is not None and cfg.full_quality > 0:
-        q = np.nan_to_num(np.asarray(quality, float), nan=cfg.full_quality)
-        weight = np.clip(q / cfg.full_quality, cfg.min_quality_weight, 1.0)
+    weight = quality_weights(quality, cfg) if quality is not None and cfg.full_quality > 0 else None
 
     def enough() -> bool:
         if used.sum() >= cfg.min_markers:

@@ -43,7 +43,7 @@ from .backends import (FINGERTIP_IDX, HANDS, INDEX_TIP, KEYPOINTS, N_KEYPOINTS, 
 from .contact import (ContactConfig, ContactTracker, fingertip_distances, near_objects, object_clouds,
                       object_points_near_hand, remove_short_runs)
 from .errors import PerceptionError
-from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand
+from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand, quality_weights
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
 
@@ -572,7 +572,7 @@ def _cut_markers_as_rays(pts: np.ndarray, rays: Any, quality: np.ndarray, fit_cf
     whole = lifted & ~cut
     if not cut.any() or not whole.any():
         return None
-    weight = np.clip(q / fit_cfg.full_quality, fit_cfg.min_quality_weight, 1.0)
+    weight = quality_weights(q, fit_cfg)
     if weight[cut].sum() <= weight[whole].sum():
         return None
     Xc = pts[cut] @ cam_R.T + cam_t
