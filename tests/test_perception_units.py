@@ -452,3 +452,41 @@ def test_swapped_calibration_exchanges_the_views():
     assert np.nanmax(err) < 1e-3
     # the epipolar band of a right-view pixel in the left image holds its left match
     assert np.nanmax(sw.epipolar_distance(rig.project(X, "right"), rig.project(X, "left"))) < 1e-3
+
+
+def test_prefetched_frames_keep_order_errors_and_stop_early():
+    """The tracker's frames decode on a thread ahead of it: the same items in the same order, the
+    source's error raised where it occurred, and a consumer that stops early stops the thread."""
+    import threading
+    import time
+
+    from yoto_pipeline.perception.tracks import _prefetched
+
+    assert list(_prefetched(iter(range(50)), 4)) == list(range(50))
+
+    def failing():
+        yield from range(3)
+        raise PerceptionError("frame 3 does not decode", frame=3)
+
+    got = []
+    with pytest.raises(PerceptionError, match="frame 3"):
+        for item in _prefetched(failing(), 2):
+            got.append(item)
+    assert got == [0, 1, 2]
+
+    produced = []
+
+    def endless():
+        i = 0
+        while True:
+            produced.append(i)
+            yield i
+            i += 1
+
+    it = _prefetched(endless(), 3)
+    assert [next(it) for _ in range(5)] == list(range(5))
+    it.close()
+    n = len(produced)
+    time.sleep(0.3)
+    assert len(produced) == n <= 5 + 3 + 2
+    assert not any(t.name == "frame-prefetch" for t in threading.enumerate())

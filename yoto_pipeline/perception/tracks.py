@@ -937,6 +937,62 @@ def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: 
 
 
 def _pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(left, right) frames of a RawVideo, decoded ahead on a thread of their own (see _prefetched)."""
+    return _prefetched(_decoded_pairs(raw, source), PREFETCH_PAIRS)
+
+
+PREFETCH_PAIRS = 8   # decoded pairs waiting for the tracker: ~7 MB at 640x480
+
+
+def _prefetched(items: Iterator, depth: int) -> Iterator:
+    """The items of an iterator, produced on a background thread up to `depth` ahead of the consumer.
+
+    Why: video decoding (OpenCV/FFmpeg, which releases the GIL) is an eighth of the tracker's time and
+    independent of it, so on a two-core machine it runs beside the tracking instead of before each
+    frame. Order and values are the iterator's own; its exception is raised here at the position it
+    occurred; a consumer that stops early stops the thread at its next item."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+    done = object()
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(entry, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put((None, item)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            put((exc, None))
+            return
+        put((None, done))
+
+    thread = threading.Thread(target=produce, name="frame-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            exc, item = q.get()
+            if exc is not None:
+                raise exc
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+
+
+def _decoded_pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(left, right) frames of a RawVideo; a stream that ends before the other is named."""
     lefts, rights = iter(raw.iter_frames("left")), iter(raw.iter_frames("right"))
     names = {"left": Path(str(getattr(raw, "left_path", "left.mp4"))).name,
