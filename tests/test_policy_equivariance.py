@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from dataset_fixtures import small_config, toy_async, write_store
 from yoto_pipeline.dataset.reader import PolicyDataset, open_store
 from yoto_pipeline.policy.actions import actions_to_features
-from yoto_pipeline.policy.blocks.pointnet import SIM3Encoder, object_frame, workcell_frame
+from yoto_pipeline.policy.blocks.pointnet import EquivariantCode, SIM3Encoder, object_frame, workcell_frame
+from yoto_pipeline.policy.config import PolicyConfig
 from yoto_pipeline.policy.factory import make_policy, method_config
 from yoto_pipeline.policy.inference import LoadedPolicy
 from yoto_pipeline.policy.rotations import random_rotation
@@ -210,23 +211,53 @@ def test_dp3_is_not_equivariant(store):
     assert (moved[..., :3] - _move_feats(out, Q, lam, t)[..., :3]).abs().max() > 1e-2
 
 
+def _code(pts: torch.Tensor, seed: int = 0) -> EquivariantCode:
+    """An encoder output with the clouds' centroids and a random frame (the anchors depend on no more)."""
+    frames = torch.as_tensor(Rotation.random(len(pts), random_state=seed).as_matrix(), dtype=pts.dtype)
+    return EquivariantCode(pts.mean(dim=1), torch.ones(len(pts), dtype=pts.dtype), frames, None, None)
+
+
 def test_object_anchored_positions_are_measured_from_their_objects_points(store):
-    """BiDP's anchors: a step tied to object o is measured from the centroid of o's points, a step of an
-    arm still at home (anchor -1) or of an object with no point in the cloud from the cloud's."""
+    """BiDP's anchors: a step tied to object o is measured from the middle of o's points' box in the
+    policy's frame (2nd to 98th percentile, as numpy's), a step of an arm still at home (anchor -1) or
+    of an object with no point in the cloud from the cloud's centroid."""
     model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.action_anchor == "object" and model.needs_labels
+    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "bounds" and model.needs_labels
     assert set(model.step_anchor.flatten().tolist()) == {0, 1}  # toy_async: L the cabinet, R the item
     anchors = model.step_anchor.clone()
     anchors[0, 0] = -1                                            # as if the first step were the world's
     model.set_anchors(anchors)
     pts, lab = data["points"][:2], data["labels"][:2]
-    centres = model._centres(pts, lab, pts.mean(dim=1))
+    code = _code(pts)
+    centres = model._centres(pts, lab, code)
     for s, g in np.ndindex(*anchors.shape):
         o = int(anchors[s, g])
         for b in range(2):
-            want = pts[b].mean(0) if o < 0 else pts[b][lab[b] == o].mean(0)
+            if o < 0:
+                want = pts[b].mean(0)
+            else:
+                R, c = code.frame[b].double().numpy(), code.center[b].double().numpy()
+                local = (pts[b][lab[b] == o].double().numpy() - c) @ R
+                want = torch.as_tensor(R @ (np.percentile(local, 2, 0) + np.percentile(local, 98, 0)) / 2 + c,
+                                       dtype=pts.dtype)
             torch.testing.assert_close(centres[b, s, g], want)
     gone = torch.where(lab == 1, torch.zeros_like(lab), lab)     # the item not seen at all
-    centres = model._centres(pts, gone, pts.mean(dim=1))
+    centres = model._centres(pts, gone, code)
     s, g = (int(v) for v in torch.nonzero(anchors == 1)[0])
     torch.testing.assert_close(centres[:, s, g], pts.mean(dim=1))
+
+
+def test_centroid_anchors_of_older_checkpoints(store):
+    """A stored config without object_anchor_point is one from before it: its anchors are the object
+    points' centroids, which is what its weights were trained with."""
+    model, cfg, layout, data = _policy(store, "bidp")
+    stored = cfg.to_json_dict()
+    stored.pop("object_anchor_point")
+    old = PolicyConfig.from_stored(stored)
+    assert old.object_anchor_point == "centroid" and PolicyConfig.from_stored(cfg.to_json_dict()) == cfg
+    model.config = old
+    pts, lab = data["points"][:2], data["labels"][:2]
+    centres = model._centres(pts, lab, _code(pts))
+    s, g = (int(v) for v in torch.nonzero(model.step_anchor == 1)[0])
+    for b in range(2):
+        torch.testing.assert_close(centres[b, s, g], pts[b][lab[b] == 1].mean(0))

@@ -86,6 +86,13 @@ class PolicyConfig(Strict):
     # cloud (the paper's canonicalization); "object", the centroid of the points of the object the
     # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
     action_anchor: Literal["cloud", "object"] = "cloud"
+    # which point of the object an object anchor is: "bounds", the middle of its points' box (2nd to
+    # 98th percentile along each axis of the policy's frame); "centroid", their mean (checkpoints
+    # from before the field). Stereo keeps edges and shading, so what a view shows of a plain
+    # cabinet swings with its placement: over pull_drawer's cpu rollouts and trials the drawer's
+    # centroid moved 8 cm along the cabinet's depth (-11 to 77 mm from its body origin), the box's
+    # middle 7 mm (14 to 21 mm)
+    object_anchor_point: Literal["bounds", "centroid"] = "bounds"
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -136,3 +143,11 @@ class PolicyConfig(Strict):
                 raise KeyError(f"PolicyConfig has no field {key!r}")
             node[parts[-1]] = value
         return PolicyConfig.model_validate(data)
+
+    @classmethod
+    def from_stored(cls, data: dict) -> "PolicyConfig":
+        """The config a checkpoint stored; fields added since then take the value that reproduces
+        what that checkpoint was trained with (object anchors at the centroid)."""
+        data = dict(data)
+        data.setdefault("object_anchor_point", "centroid")
+        return cls.model_validate(data)

@@ -113,7 +113,7 @@ def load_policy(path: str | os.PathLike, device: str = "cpu", trace: bool = True
     payload = read_checkpoint(path)
     where = Path(path)
     try:
-        config = PolicyConfig.model_validate(payload["config"])
+        config = PolicyConfig.from_stored(payload["config"])
         lay = payload["layout"]
         layout = ActionLayout(kind=lay["kind"], arrangement=lay["arrangement"],
                               motion_mask=tuple(tuple(int(v) for v in m) for m in lay["motion_mask"]),

@@ -12,9 +12,10 @@ c makes the predicted keyposes transform exactly as the cloud does (positions la
 rotations Q R).
 
 Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
-from the centroid of the points of the object it moves with (the store's action_anchor; the cloud
-centroid where it moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is as
-equivariant as c, so nothing above changes; what changes is what the network must learn. On
+from a point of the object it moves with (the store's action_anchor; the cloud centroid where it
+moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is the middle of the object's
+points' box along the frame's axes (object_anchor_point "bounds"; the centroid of the points before,
+which a partial stereo view moves by centimetres with the placement) and is as equivariant as c, so nothing above changes; what changes is what the network must learn. On
 pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
 over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
 independently, so where the item lies relative to the whole cloud is something the network would
@@ -49,6 +50,9 @@ SPREAD = 3.0
 # relative to the objects is not blown up into noise
 MIN_SIGMA = 5e-3
 FIT_CHUNK = 256
+# an object anchor at "bounds" (PolicyConfig.object_anchor_point): the box between these quantiles of
+# the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
+BOUNDS_QUANTILE = 0.02
 
 
 class BiDPPolicy(DiffusionPolicy):
@@ -92,22 +96,57 @@ class BiDPPolicy(DiffusionPolicy):
             raise ValueError(f"step anchors must be {tuple(self.step_anchor.shape)}, got {tuple(a.shape)}")
         self.step_anchor.copy_(a)
 
-    def _centres(self, points: torch.Tensor, labels: torch.Tensor | None, center: torch.Tensor) -> torch.Tensor:
-        """(B, S, G, 3) the point each predicted position is measured from: the centroid of its anchor
-        object's points, or the cloud centroid (anchor -1, no labels, or an object with no point)."""
+    def _centres(self, points: torch.Tensor, labels: torch.Tensor | None, code: EquivariantCode) -> torch.Tensor:
+        """(B, S, G, 3) the point each predicted position is measured from: its anchor object's
+        anchor point (config object_anchor_point: the middle of the points' box along the frame's axes,
+        or their centroid), or the cloud centroid (anchor -1, no labels, or an object with no point)."""
+        center = code.center
         B = points.shape[0]
         S, G = self.step_anchor.shape
         out = center[:, None, None, :].expand(B, S, G, 3)
         if not self.needs_labels or labels is None or int(self.step_anchor.max()) < 0:
             return out
         n_obj = int(self.step_anchor.max()) + 1
-        onehot = (labels[..., None] == torch.arange(n_obj, device=labels.device)).to(points.dtype)  # (B, N, O)
-        count = onehot.sum(dim=1)                                                                  # (B, O)
-        obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1.0)[..., None]
+        member = labels[..., None] == torch.arange(n_obj, device=labels.device)                  # (B, N, O)
+        count = member.sum(dim=1)                                                                  # (B, O)
+        if self.config.object_anchor_point == "bounds":
+            obj_c = self._bounds_middles(points, member, count, code)
+        else:
+            onehot = member.to(points.dtype)
+            obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
         obj_c = torch.where(count[..., None] > 0, obj_c, center[:, None, :])
         obj_c = torch.cat([center[:, None, :], obj_c], dim=1)                                     # index 0 = cloud
         idx = (self.step_anchor + 1).reshape(-1)
         return obj_c[:, idx].reshape(B, S, G, 3)
+
+    def _bounds_middles(self, points: torch.Tensor, member: torch.Tensor, count: torch.Tensor,
+                        code: EquivariantCode) -> torch.Tensor:
+        """(B, O, 3) per object the middle of its points' box in the frame: halfway between the
+        BOUNDS_QUANTILE and 1 - BOUNDS_QUANTILE quantiles (linear, as numpy's percentile) of each
+        frame coordinate. Measured in the equivariant frame, so it moves with the cloud as the
+        centroid does."""
+        local = self._into(code.frame, points - code.center[:, None, :])                         # (B, N, 3)
+        N = points.shape[1]
+        rows = []
+        for o in range(member.shape[-1]):
+            m = member[..., o]
+            n = count[:, o].clamp_min(1)
+            # members first, in ascending order; the others sort behind them
+            vals = torch.where(m[..., None], local, torch.full_like(local, float("inf")))
+            srt = vals.sort(dim=1).values                                                          # (B, N, 3)
+            ends = []
+            for q in (BOUNDS_QUANTILE, 1.0 - BOUNDS_QUANTILE):
+                pos = q * (n - 1).to(points.dtype)                                                 # (B,)
+                i0 = pos.floor().long().clamp(0, N - 1)
+                i1 = torch.minimum(i0 + 1, (n - 1).long())
+                frac = (pos - i0.to(points.dtype))[:, None]
+                v0 = srt.gather(1, i0[:, None, None].expand(-1, 1, 3))[:, 0]
+                v1 = srt.gather(1, i1[:, None, None].expand(-1, 1, 3))[:, 0]
+                ends.append(v0 + frac * (v1 - v0))
+            rows.append((ends[0] + ends[1]) / 2)
+        mid = torch.stack(rows, dim=1)                                                             # (B, O, 3)
+        mid = torch.where(count[..., None] > 0, mid, torch.zeros_like(mid))
+        return self._out(code.frame, mid) + code.center[:, None, :]
 
     # ------------------------------------------------------------------ frames
     @staticmethod
@@ -170,7 +209,7 @@ class BiDPPolicy(DiffusionPolicy):
         code = self.encode(points, self._reference(state))
         cond = torch.cat([self.feature_norm(code.invariant),
                           self.state_encoder(self._state_invariant(state, code))], dim=-1)
-        return cond, (code, self._centres(points, labels, code.center))
+        return cond, (code, self._centres(points, labels, code))
 
     def to_x(self, feats: torch.Tensor, ctx: tuple[EquivariantCode, torch.Tensor]) -> torch.Tensor:
         code, centres = ctx
@@ -200,7 +239,7 @@ class BiDPPolicy(DiffusionPolicy):
             pts = points[i:i + FIT_CHUNK]
             center, scale, frame = self.encoder.pose(pts, reference=self._reference(state[i:i + FIT_CHUNK]))
             code = EquivariantCode(center, scale, frame, None, None)  # type: ignore[arg-type]
-            centres = self._centres(pts, None if labels is None else labels[i:i + FIT_CHUNK], center)
+            centres = self._centres(pts, None if labels is None else labels[i:i + FIT_CHUNK], code)
             acts.append(self._frame_actions(feats[i:i + FIT_CHUNK], code, centres))
             sts.append(self._frame_state(state[i:i + FIT_CHUNK], code))
         a, s = torch.cat(acts), torch.cat(sts)
