@@ -366,3 +366,37 @@ def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     assert abs(fitted[0].end + lo - truth) <= 1, fitted
     every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_observed_fraction=0.0))
     assert every[0].end + lo - truth >= 3, every
+
+
+def test_a_move_the_hands_time_differently_keeps_its_crossing():
+    """uncover_lid's tracks around its keyframe 9 (frames 230-310 of the synthetic demonstration,
+    recorded from the tracker; the truth's arrival is frame 280): both hands set the lid down 7 mm.
+    The left hand's own minimum-jerk fit ends 8 frames early, the right's 3 late, and a joint fit of
+    both 5 late; with the hands disagreeing, the activity's crossing (on the frame) stands. The
+    other two moves of the stretch, where the hands agree, keep their fitted ends."""
+    from dataclasses import replace as _replace
+
+    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
+                                                 refine_arrivals)
+    rec = np.load(ROOT / "tests" / "fixtures" / "uncover_lid_set_down_tracks.npz")
+    fps, lo, truth = 20.0, 230, 280
+    cfg = ExtractionConfig()
+    movers = []
+    for hand in ("L", "R"):
+        track = HandTrack.empty(len(rec[f"{hand}_center_3d"]))
+        for key in ("center_3d", "rotation", "keypoints_3d", "grip", "articulation", "detected"):
+            setattr(track, key, rec[f"{hand}_{key}"].astype(getattr(track, key).dtype))
+        movers.append(hand_motion(track, fps, hand, cfg))
+    n = len(movers[0].valid)
+    wl, wr = (m.observed.astype(float) + 1e-3 for m in movers)
+    joint = (wl * movers[0].activity + wr * movers[1].activity) / (wl + wr)
+    seg = motion_segments(joint, fps, cfg, movers=movers, together=True)
+    k = next(i for i, m in enumerate(seg) if m.start < truth - lo < m.end + 5)
+    own = [refine_arrivals(seg, [m], n, fps, cfg)[k].end + lo - truth for m in movers]
+    assert max(own) - min(own) > 5, own
+    fitted = refine_arrivals(seg, movers, n, fps, cfg)
+    assert fitted[k] == seg[k] and abs(seg[k].end + lo - truth) <= 1, fitted
+    joint_fit = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_agreement_s=10.0))
+    assert joint_fit[k].end + lo - truth >= 3, joint_fit
+    agreed = [i for i in range(len(seg)) if i != k]
+    assert agreed and all(fitted[i] == joint_fit[i] for i in agreed)

@@ -36,7 +36,7 @@ SPEC_SCHEMA = "yoto.task_spec/1"
 # Version of each stage's library code; part of the stage's code_version together with the hash
 # of exactly the spec sections it reads (STAGE_SECTIONS; None = the whole spec and workcell).
 STAGE_VERSIONS: dict[str, str] = {"task_spec": "1", "workcell": "1", "raw_video": "1", "hand_tracks": "5",
-                                   "keyframes": "6", "injected_motion": "4", "rollouts": "3", "augmented_dataset": "2",
+                                   "keyframes": "7", "injected_motion": "4", "rollouts": "3", "augmented_dataset": "2",
                                    "checkpoint": "2", "eval_report": "3"}
 # the demonstration happens at the teaching placement: the rollout grid is not part of it
 _DEMO_SECTIONS = ("workcell", "objects", "placement.teach", "teaching", "demonstration")

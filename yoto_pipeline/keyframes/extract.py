@@ -84,6 +84,7 @@ class ExtractionConfig:
     arrival_min_fraction: float = 0.6  # and lasts at least this fraction of the crossings' span
     arrival_observed_fraction: float = 0.5  # on the movers observed on this fraction of the frames around
                                             # the arrival crossing (all of them where none is)
+    arrival_agreement_s: float = 0.25  # and kept where the movers' own fits end within this of each other
     # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
     # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
     # the hand moving (the fitted centre shifts by 5-20 mm as the fingers open), and the arrival fit
@@ -457,7 +458,11 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
     # basket mid-move, its last frames 20-40 mm off, and the arrival came 3 frames late)
     around = np.arange(max(lo, motion.end - reach), min(hi, motion.end + reach + 1))
     seen = [m for m in movers if len(around) and m.observed[around].mean() >= cfg.arrival_observed_fraction]
-    tracks = _move_tracks(seen or movers, t, motion.start)
+    tracks, mover_columns = [], []
+    for m in seen or movers:
+        own = _move_tracks([m], t, motion.start)
+        mover_columns.append(list(range(len(tracks), len(tracks) + len(own))))
+        tracks += own
     if not tracks:
         return motion
     ends = range(max(lo + min_len, motion.end - reach), min(hi - 1, motion.end + reach) + 1)
@@ -475,7 +480,15 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
     # residual variance at its own best timing): a hand tracked from two markers whose fit swings
     # by centimetres has less say than a clean one
     local_var = sse.min(axis=0) / np.array([max(1, int(keep.sum())) for keep, _ in tracks]) + 1e-9
-    best = pairs[int(np.argmin((sse / local_var).sum(axis=1)))]
+    score = sse / local_var
+    best = pairs[int(np.argmin(score.sum(axis=1)))]
+    # one move of several hands: where the hands' own best fits disagree on when it ends, no common
+    # minimum-jerk move explains them, and the joint fit is a compromise that may lie beyond both
+    # (uncover_lid's 7 mm set-down: the left hand's own fit ends 7 frames early, the right's 3 late,
+    # the joint one 5 late); the activity's crossing is then the better reading
+    own_ends = [pairs[int(np.argmin(score[:, cols].sum(axis=1)))][1] for cols in mover_columns if cols]
+    if len(own_ends) > 1 and max(own_ends) - min(own_ends) > int(round(cfg.arrival_agreement_s * fps)):
+        return motion
     return Motion(int(best[0]), int(best[1]), motion.peak)
 
 
