@@ -460,7 +460,7 @@ def test_prefetched_frames_keep_order_errors_and_stop_early():
     import threading
     import time
 
-    from yoto_pipeline.perception.tracks import _prefetched
+    from yoto_pipeline.perception.streams import prefetched as _prefetched
 
     assert list(_prefetched(iter(range(50)), 4)) == list(range(50))
 

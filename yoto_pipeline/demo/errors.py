@@ -16,3 +16,11 @@ class DemoError(RuntimeError):
         self.file = file
         self.field = field
         self.frame = frame
+
+    def __reduce__(self):
+        # pickled whole (the hand tracker reads the video in a child process)
+        return _rebuild, (type(self), str(self), self.file, self.field, self.frame)
+
+
+def _rebuild(cls: type, message: str, file: str | None, field: str | None, frame: int | None) -> DemoError:
+    return cls(message, file=file, field=field, frame=frame)

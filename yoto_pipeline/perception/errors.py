@@ -11,6 +11,7 @@ class PerceptionError(RuntimeError):
 
     def __init__(self, message: str, *, frame: int | None = None, hand: str | None = None,
                  source: str | None = None):
+        self.message = message
         self.frame = frame
         self.hand = hand
         self.source = source
@@ -23,3 +24,11 @@ class PerceptionError(RuntimeError):
             where.append(f"hand {hand}")
         prefix = f"[{', '.join(where)}] " if where else ""
         super().__init__(f"{prefix}{message}")
+
+    def __reduce__(self):
+        # pickled whole (the hand tracker's child process hands its errors to the parent)
+        return _rebuild, (type(self), self.message, self.frame, self.hand, self.source)
+
+
+def _rebuild(cls: type, message: str, frame: int | None, hand: str | None, source: str | None) -> PerceptionError:
+    return cls(message, frame=frame, hand=hand, source=source)

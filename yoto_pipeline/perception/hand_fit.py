@@ -16,7 +16,7 @@ the line through them, which they cannot show, held), or one, the prior translat
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,13 +148,15 @@ def _kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, cd - cs @ R.T
 
 
-def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.ndarray | None) -> list[np.ndarray]:
-    guesses = [] if prior is None else [prior]
+def _initial_guesses(points: np.ndarray, used: np.ndarray, hand: str, prior: np.ndarray | None) -> Iterator[np.ndarray]:
+    """The prior (where given), then the open and the closed glove placed on the markers by Kabsch;
+    lazily, since the fit mostly stops after the prior."""
+    if prior is not None:
+        yield prior
     for shape in (glove.OPEN, glove.CLOSED_EMPTY):
         s = np.array([shape.reach, shape.spread, np.radians(shape.alpha_deg)])
         R, t = _kabsch(layout(s, hand)[used], points[used])
-        guesses.append(np.concatenate([_rotvec(R), t, s]))
-    return guesses
+        yield np.concatenate([_rotvec(R), t, s])
 
 
 @dataclass(frozen=True)

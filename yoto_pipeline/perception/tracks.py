@@ -24,6 +24,11 @@ track_hands(raw, backend, objects) runs one pass over the video:
   NaN and are reported as dropouts with their frame range.
 The monocular centre uses the left image alone: depth from the markers' apparent radius
 (f * MARKER_RADIUS_M / r_px) or, for bare hands, from the apparent wrist-to-middle-tip span.
+
+The pass has two halves. The first (_FrameObserver: decoding, detection, lifting, the right view's
+help, the monocular estimate) depends on the frames alone; the second (_track: the glove fits,
+contact and grip, the refits over runs) on the first. track_hands runs the first in a child process
+beside the second where a second CPU can (streams.in_child_process); the tracks are the same.
 """
 from __future__ import annotations
 
@@ -46,6 +51,7 @@ from .errors import PerceptionError
 from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand, quality_weights
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
+from .streams import in_child_process, prefetched
 
 THUMB_TIP, PINKY_TIP = KEYPOINTS.index("thumb_tip"), KEYPOINTS.index("pinky_tip")
 
@@ -680,59 +686,72 @@ def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], han
 
 # --------------------------------------------------------------------------- the stage
 
-def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
-                 n_frames: int | None = None, backend: str | HandBackend = "glove", objects: Any = None,
-                 config: TrackingConfig | None = None, backend_options: dict | None = None,
-                 progress: bool | Callable[[int, int | None], None] = False, source: str = "") -> HandTracks:
-    """Track both hands over (left, right) RGB uint8 frame pairs (see track_hands)."""
-    cfg = config or TrackingConfig()
-    if not fps or fps <= 0:
-        raise PerceptionError(f"frame rate {fps!r} is not positive", source=source or None)
-    rig = StereoRig(calibration)
-    det_backend = make_backend(backend, **(backend_options or {}))
-    det_backend.reset()
-    clouds = object_clouds(objects)
-    window = max(1, int(round(cfg.fill_window_s * fps)))
-    W, H = rig.width, rig.height
+@dataclass(frozen=True)
+class _ObserverInfo:
+    """What the tracker needs to know of the detector: its name and whether its keypoints are glove
+    markers (marker_layout), which the glove fits need."""
+    name: str
+    glove_markers: bool
 
-    cols: dict[str, dict[str, list]] = {h: {k: [] for k in ("kp", "conf", "chir", "det", "p3", "mono", "dist")}
-                                        for h in HANDS}
-    grips: dict[str, list[bool]] = {h: [] for h in HANDS}
-    touches: dict[str, list[bool]] = {h: [] for h in HANDS}
-    contact = ContactTracker(clouds, cfg.contact)
-    last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
-    fits_wanted = getattr(det_backend, "marker_model", None) == "glove"  # its keypoints follow glove.marker_layout
-    fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
-    fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays, quality)
-    last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
-    last_fit_frame = {h: -10 ** 9 for h in HANDS}
-    fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
-    cam_R = rig.R_world_cam.T                          # world -> left camera, for the fit's rays
-    cam_t = -rig.R_world_cam.T @ rig.t_world_cam
-    # the right view where the left one shows too little: a second detector (its own tracking state)
-    # on the right image, and the rig with the cameras' roles exchanged to match its finds back
-    right_backend = swapped = None
-    if fits_wanted and cfg.right_view:
-        if isinstance(backend, str):
-            right_backend = make_backend(backend, **(backend_options or {}))
-        else:
-            import copy
-            right_backend = copy.deepcopy(det_backend)
-        right_backend.reset()
-        swapped = StereoRig(swapped_calibration(calibration), rectify=False)
-    cam_R_right = rig.R @ cam_R                         # world -> right camera
-    cam_t_right = rig.R @ cam_t + rig.t
-    K_right_inv = np.linalg.inv(rig.K_right)
-    it: Iterator = iter(frames)
-    if progress is True:
-        from tqdm import tqdm
-        it = iter(tqdm(it, total=n_frames, desc="hand tracks", unit="frame"))
-    f = -1
-    for f, pair in enumerate(it):
-        try:
-            left, right = pair
-        except (TypeError, ValueError) as exc:
-            raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
+
+@dataclass
+class _Observation:
+    """What one frame pair shows of the hands before any fit (the tracker's first half): the final
+    detections, their stereo-lifted markers, the markers only the right view shows, and the images
+    (contact looks at them again)."""
+    frame: int
+    left: np.ndarray
+    right: np.ndarray
+    dets: dict[str, HandDetection]
+    lifted: dict[str, np.ndarray]
+    right_only: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class _MonocularCentres:
+    """Per hand (T, 3): the monocular-only estimate's hand centres (before gap interpolation)."""
+    centres: dict[str, np.ndarray]
+
+
+class _FrameObserver:
+    """The tracker's first half: per frame pair, detection, stereo lifting and the right view's help.
+    It depends on the frames alone (and its detectors' own tracking state), so it may run ahead of
+    the second half, in another process (track_hands)."""
+
+    def __init__(self, calibration: StereoCalibration, backend: str | HandBackend, backend_options: dict | None,
+                 cfg: TrackingConfig):
+        self.cfg = cfg
+        self.rig = StereoRig(calibration)
+        self.backend = make_backend(backend, **(backend_options or {}))
+        self.backend.reset()
+        self.glove_markers = getattr(self.backend, "marker_model", None) == "glove"
+        # the right view where the left one shows too little: a second detector (its own tracking
+        # state) on the right image, and the rig with the cameras' roles exchanged to match its finds back
+        self.right_backend = self.swapped = None
+        if self.glove_markers and cfg.right_view:
+            if isinstance(backend, str):
+                self.right_backend = make_backend(backend, **(backend_options or {}))
+            else:
+                import copy
+                self.right_backend = copy.deepcopy(self.backend)
+            self.right_backend.reset()
+            self.swapped = StereoRig(swapped_calibration(calibration), rectify=False)
+        self.mono: dict[str, list[np.ndarray]] = {h: [] for h in HANDS}
+
+    def stream(self, frames: Iterable[tuple[np.ndarray, np.ndarray]], fps: float, source: str = "") -> Iterator:
+        """_ObserverInfo, then an _Observation per frame pair, then the _MonocularCentres."""
+        yield _ObserverInfo(self.backend.name, self.glove_markers)
+        for f, pair in enumerate(frames):
+            try:
+                left, right = pair
+            except (TypeError, ValueError) as exc:
+                raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
+            yield self.observe(f, left, right, fps, source)
+        yield self.monocular_centres(fps)
+
+    def observe(self, f: int, left: np.ndarray, right: np.ndarray, fps: float, source: str = "") -> _Observation:
+        cfg, rig, det_backend = self.cfg, self.rig, self.backend
+        W, H = rig.width, rig.height
         for side, img in (("left", left), ("right", right)):
             if not isinstance(img, np.ndarray) or img.shape != (H, W, 3) or img.dtype != np.uint8:
                 got = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
@@ -764,10 +783,10 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
         # too few markers lifted from the left view to fit a hand (it is behind the other hand or an
         # object from the left camera): the right image is searched for it too, its finds matched
         # back into the left image and lifted, the rest kept as right-view rays for the fit
-        short = [h for h in HANDS if right_backend is not None
+        short = [h for h in HANDS if self.right_backend is not None
                  and (h not in lifted or np.isfinite(lifted[h]).all(axis=1).sum() < cfg.hand_fit.min_markers)]
         if short:
-            r_raw = right_backend.detect(right, f, f / fps)
+            r_raw = self.right_backend.detect(right, f, f / fps)
             for hand in short:
                 rd = r_raw.get(hand) if isinstance(r_raw, dict) else None
                 if rd is None:
@@ -775,7 +794,7 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 rd = check_detection(rd, f, W, H)
                 base = dets.get(hand, weak.get(hand))
                 pts = lifted.get(hand, np.full((N_KEYPOINTS, 3), np.nan)).copy()
-                d2, p2, r_uv = _assist_from_right(rig, swapped, det_backend, base, rd, left, f, cfg,
+                d2, p2, r_uv = _assist_from_right(rig, self.swapped, det_backend, base, rd, left, f, cfg,
                                                   np.isfinite(pts).all(axis=1))
                 add = np.isfinite(p2).all(axis=1)
                 pts[add] = p2[add]
@@ -784,6 +803,87 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 dets[hand], lifted[hand] = d2, pts
                 if np.isfinite(r_uv).any():
                     right_only[hand] = r_uv
+        for hand in HANDS:
+            self.mono[hand].append(_mono_points(rig, det_backend, dets[hand], cfg) if hand in dets
+                                   else np.full((N_KEYPOINTS, 3), np.nan))
+        return _Observation(f, left, right, dets, lifted, right_only)
+
+    def monocular_centres(self, fps: float) -> _MonocularCentres:
+        """The monocular-only estimate of every frame so far: its markers filled over short gaps and,
+        for glove markers, completed by the glove model like the stereo ones. They all sit at one
+        estimated depth, so the model fits them with a tolerance for that flatness (MONO_FIT)."""
+        window = max(1, int(round(self.cfg.fill_window_s * fps)))
+        out = {}
+        for hand in HANDS:
+            measured = (np.array(self.mono[hand], float) if self.mono[hand]
+                        else np.zeros((0, N_KEYPOINTS, 3)))
+            mono, _ = fill_markers(measured, window)
+            if self.glove_markers:
+                mono = _complete_with_model(measured, mono, {}, hand, MONO_FIT)
+            out[hand] = _center_rotation(mono)[0]
+        return _MonocularCentres(out)
+
+
+def _observe_video(raw: Any, backend: str, backend_options: dict | None, cfg: TrackingConfig, source: str) -> Iterator:
+    """The first half's stream of a RawVideo (the child process's work in track_hands)."""
+    observer = _FrameObserver(raw.calibration, backend, backend_options, cfg)
+    yield from observer.stream(_pairs(raw, source), float(raw.fps), source)
+
+
+def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
+                 n_frames: int | None = None, backend: str | HandBackend = "glove", objects: Any = None,
+                 config: TrackingConfig | None = None, backend_options: dict | None = None,
+                 progress: bool | Callable[[int, int | None], None] = False, source: str = "") -> HandTracks:
+    """Track both hands over (left, right) RGB uint8 frame pairs (see track_hands), in this process."""
+    cfg = config or TrackingConfig()
+    _check_fps(fps, source)
+    observer = _FrameObserver(calibration, backend, backend_options, cfg)
+    return _track(observer.stream(frames, fps, source), calibration, fps, n_frames, objects, cfg, progress, source)
+
+
+def _check_fps(fps: float, source: str) -> None:
+    if not fps or fps <= 0:
+        raise PerceptionError(f"frame rate {fps!r} is not positive", source=source or None)
+
+
+def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frames: int | None, objects: Any,
+           cfg: TrackingConfig, progress: bool | Callable[[int, int | None], None], source: str) -> HandTracks:
+    """The tracker's second half over the first half's stream (_FrameObserver.stream): the glove fits,
+    contact and grip per frame, then the refits over runs, the fill and the interpolation."""
+    info = next(stream)
+    rig = StereoRig(calibration)
+    clouds = object_clouds(objects)
+    window = max(1, int(round(cfg.fill_window_s * fps)))
+
+    cols: dict[str, dict[str, list]] = {h: {k: [] for k in ("kp", "conf", "chir", "det", "p3", "dist")}
+                                        for h in HANDS}
+    grips: dict[str, list[bool]] = {h: [] for h in HANDS}
+    touches: dict[str, list[bool]] = {h: [] for h in HANDS}
+    contact = ContactTracker(clouds, cfg.contact)
+    last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
+    fits_wanted = info.glove_markers  # its keypoints follow glove.marker_layout
+    fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
+    fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays, quality)
+    last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
+    last_fit_frame = {h: -10 ** 9 for h in HANDS}
+    fit_memory = max(1, int(round(cfg.fit_memory_s * fps)))
+    cam_R = rig.R_world_cam.T                          # world -> left camera, for the fit's rays
+    cam_t = -rig.R_world_cam.T @ rig.t_world_cam
+    cam_R_right = rig.R @ cam_R                         # world -> right camera
+    cam_t_right = rig.R @ cam_t + rig.t
+    K_right_inv = np.linalg.inv(rig.K_right)
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+        bar = tqdm(total=n_frames, desc="hand tracks", unit="frame")
+    f = -1
+    mono: _MonocularCentres | None = None
+    for obs in stream:
+        if isinstance(obs, _MonocularCentres):
+            mono = obs
+            continue
+        f, left, right = obs.frame, obs.left, obs.right
+        dets, lifted, right_only = obs.dets, obs.lifted, obs.right_only
         all_uv = np.concatenate([d.keypoints for d in dets.values()]) if dets else np.zeros((0, 2))
         all_r = (np.concatenate([d.radius_px if d.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
                                  for d in dets.values()]) if dets else np.zeros(0))
@@ -796,7 +896,6 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
                 c["chir"].append(0.0)
                 c["det"].append(False)
                 c["p3"].append(np.full((N_KEYPOINTS, 3), np.nan))
-                c["mono"].append(np.full((N_KEYPOINTS, 3), np.nan))
                 c["dist"].append(np.full(len(FINGERTIP_IDX), np.nan))
                 held = contact.update(hand, None, None, None)[0]
                 fist = last_fit[hand] is not None and last_fit[hand].shape[0] <= cfg.clenched_reach_m
@@ -809,7 +908,6 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             c["det"].append(True)
             c["p3"].append(lifted[hand])
             seen3 = np.isfinite(lifted[hand]).all(axis=1)
-            c["mono"].append(_mono_points(rig, det_backend, d, cfg))
             # the glove model fitted to this frame's markers completes the hidden ones; without a
             # fit, contact uses the markers carried from the recent past
             prior = last_fit[hand] if f - last_fit_frame[hand] <= fit_memory else None
@@ -869,14 +967,20 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
             grips[hand].append((closed and drawn_in) or clenched)
             touches[hand].append(closed)
             c["dist"].append(dist)
-        if callable(progress) and progress is not True:
+        if bar is not None:
+            bar.update(1)
+        elif callable(progress):
             progress(f + 1, n_frames)
+    if bar is not None:
+        bar.close()
     T = f + 1
     if n_frames is not None and T != n_frames:
         raise PerceptionError(f"the video ended after {T} frame pairs; expected {n_frames}", frame=T,
                               source=source or None)
     if T == 0:
         raise PerceptionError("the video has no frames", source=source or None)
+    if mono is None:
+        raise PerceptionError("the frame observer ended without its monocular estimate", source=source or None)
 
     if fits_wanted and cfg.refit_hidden:
         # stretches where the fingers were hidden: refitted backward from the next full view where
@@ -903,18 +1007,13 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
         tr.keypoints_3d = np.array(c["p3"], float)
         tr.contact_distance = np.array(c["dist"], float)
         filled, tr.keypoints_filled = fill_markers(tr.keypoints_3d, window)
-        mono, _ = fill_markers(np.array(c["mono"], float), window)
         if fits_wanted:
             filled = _complete_with_model(tr.keypoints_3d, filled, fits[hand], hand, cfg.hand_fit)
             tr.keypoints_filled = np.isfinite(filled).all(axis=2) & ~np.isfinite(tr.keypoints_3d).all(axis=2)
-            # the monocular markers all sit at one estimated depth: the same model completes them,
-            # with a tolerance for that flatness, so both estimates see the same hand model
-            mono = _complete_with_model(np.array(c["mono"], float), mono, {}, hand, MONO_FIT)
         center, R = _center_rotation(filled)
-        center_mono, _ = _center_rotation(mono)
         tr.center_3d, f_c = interpolate_gaps(center, max_gap)
         tr.rotation, f_r = interpolate_gaps(R, max_gap, rotations=True)
-        tr.center_mono_3d, _ = interpolate_gaps(center_mono, max_gap)
+        tr.center_mono_3d, _ = interpolate_gaps(mono.centres[hand], max_gap)
         tr.interpolated = f_c | f_r
         tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
         tr.articulation = np.array([fits[hand][t].shape if fits[hand].get(t) is not None else np.full(3, np.nan)
@@ -922,74 +1021,55 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
         tr.touching = remove_short_runs(np.array(touches[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
         hands[hand] = tr
         all_drop += dropouts(tr.tracked, hand)
-    return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), det_backend.name)
+    return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), info.name)
 
 
 def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: Any = None,
                 config: TrackingConfig | None = None, backend_options: dict | None = None,
-                progress: bool | Callable[[int, int | None], None] = False) -> HandTracks:
+                progress: bool | Callable[[int, int | None], None] = False,
+                child_process: bool | None = None) -> HandTracks:
     """The hand_tracks stage: both hands of a RawVideo (left.mp4/right.mp4 + calibration), with
     the named backend ("glove", "mediapipe", or a HandBackend instance) and, for contact, the
-    object observation of the first frame (None: contact is checked wherever the hand is seen)."""
+    object observation of the first frame (None: contact is checked wherever the hand is seen).
+
+    child_process: whether the tracker's first half (decoding, detection, stereo lifting: it depends
+    on the frames alone) runs in a child process beside the second (the glove fits, contact); None
+    decides: yes for a RawVideo, a backend given by name and two or more CPUs. The tracks are the
+    same either way."""
+    cfg = config or TrackingConfig()
     source = str(getattr(raw, "folder", "") or "")
-    return track_frames(_pairs(raw, source), raw.calibration, float(raw.fps), int(raw.n_frames), backend, objects,
-                        config, backend_options, progress, source)
+    fps = float(raw.fps)
+    _check_fps(fps, source)
+    if child_process is None:
+        child_process = _child_process_pays(raw, backend)
+    if child_process:
+        stream = in_child_process(_observe_video, (raw, backend, backend_options, cfg, source), OBSERVED_AHEAD)
+    else:
+        stream = _FrameObserver(raw.calibration, backend, backend_options, cfg).stream(_pairs(raw, source), fps,
+                                                                                       source)
+    return _track(stream, raw.calibration, fps, int(raw.n_frames), objects, cfg, progress, source)
+
+
+OBSERVED_AHEAD = 8   # frames the first half may run ahead of the second: ~15 MB of images at 640x480
+PREFETCH_PAIRS = 8   # decoded pairs waiting for the first half: ~7 MB
+
+
+def _child_process_pays(raw: Any, backend: Any) -> bool:
+    """A child process is worth its start (~1 s: a fresh interpreter imports the tracker) where a
+    second CPU runs it, and possible where what it needs pickles: a RawVideo and a backend name."""
+    from ..demo.ingest import RawVideo
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return cpus >= 2 and isinstance(raw, RawVideo) and isinstance(backend, str)
 
 
 def _pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """(left, right) frames of a RawVideo, decoded ahead on a thread of their own (see _prefetched)."""
-    return _prefetched(_decoded_pairs(raw, source), PREFETCH_PAIRS)
-
-
-PREFETCH_PAIRS = 8   # decoded pairs waiting for the tracker: ~7 MB at 640x480
-
-
-def _prefetched(items: Iterator, depth: int) -> Iterator:
-    """The items of an iterator, produced on a background thread up to `depth` ahead of the consumer.
-
-    Why: video decoding (OpenCV/FFmpeg, which releases the GIL) is an eighth of the tracker's time and
-    independent of it, so on a two-core machine it runs beside the tracking instead of before each
-    frame. Order and values are the iterator's own; its exception is raised here at the position it
-    occurred; a consumer that stops early stops the thread at its next item."""
-    import queue
-    import threading
-
-    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
-    stop = threading.Event()
-    done = object()
-
-    def put(entry) -> bool:
-        while not stop.is_set():
-            try:
-                q.put(entry, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def produce() -> None:
-        try:
-            for item in items:
-                if not put((None, item)):
-                    return
-        except BaseException as exc:  # handed to the consumer, raised there
-            put((exc, None))
-            return
-        put((None, done))
-
-    thread = threading.Thread(target=produce, name="frame-prefetch", daemon=True)
-    thread.start()
-    try:
-        while True:
-            exc, item = q.get()
-            if exc is not None:
-                raise exc
-            if item is done:
-                return
-            yield item
-    finally:
-        stop.set()
-        thread.join(timeout=5.0)
+    """(left, right) frames of a RawVideo, decoded ahead on a thread of their own: decoding
+    (OpenCV/FFmpeg) releases the GIL and is independent of the tracking."""
+    return prefetched(_decoded_pairs(raw, source), PREFETCH_PAIRS)
 
 
 def _decoded_pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
