@@ -851,6 +851,9 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
     """The tracker's second half over the first half's stream (_FrameObserver.stream): the glove fits,
     contact and grip per frame, then the refits over runs, the fill and the interpolation."""
     info = next(stream)
+    if not isinstance(info, _ObserverInfo):
+        raise PerceptionError(f"the frame observer's stream began with {type(info).__name__}, not its info",
+                              source=source or None)
     rig = StereoRig(calibration)
     clouds = object_clouds(objects)
     window = max(1, int(round(cfg.fill_window_s * fps)))
@@ -1047,7 +1050,10 @@ def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: 
     else:
         stream = _FrameObserver(raw.calibration, backend, backend_options, cfg).stream(_pairs(raw, source), fps,
                                                                                        source)
-    return _track(stream, raw.calibration, fps, int(raw.n_frames), objects, cfg, progress, source)
+    try:
+        return _track(stream, raw.calibration, fps, int(raw.n_frames), objects, cfg, progress, source)
+    finally:
+        stream.close()   # ends the child (or the decoding thread) at once should the second half fail
 
 
 OBSERVED_AHEAD = 8   # frames the first half may run ahead of the second: ~15 MB of images at 640x480
