@@ -292,24 +292,24 @@ def test_frame_size_mismatch_names_frame_and_stream(scene, tmp_path):
         track_hands(Short())
 
 
-def test_tracks_from_the_child_process_equal_the_inline_ones(moving):
-    """track_hands runs the tracker's first half (decoding, detection, stereo lifting) in a child
-    process on a machine with two CPUs; the tracks are the same, array for array, as those of the
-    whole tracker in this process."""
+def test_tracks_of_frames_decoded_ahead_equal_those_of_the_frames_in_order(moving):
+    """track_hands decodes the video on a thread ahead of the tracker; the tracks are the same, array
+    for array, as track_frames over the same frames decoded beforehand."""
+    from yoto_pipeline.perception.tracks import track_frames
+
     poses, raw, tracks, _ = moving
-    inline = track_hands(raw, "glove", None, child_process=False)
-    child = track_hands(raw, "glove", None, child_process=True)
-    for got in (inline, child):
-        assert got.dropouts == tracks.dropouts and got.backend == tracks.backend
-        for h in ("L", "R"):
-            for name in ("keypoints_2d", "keypoints_3d", "center_3d", "center_mono_3d", "rotation", "grip",
-                         "articulation", "contact_distance", "interpolated"):
-                np.testing.assert_array_equal(getattr(got[h], name), getattr(tracks[h], name), err_msg=name)
+    frames = list(zip(raw.iter_frames("left"), raw.iter_frames("right")))
+    got = track_frames(frames, raw.calibration, raw.fps, raw.n_frames, "glove", None)
+    assert got.dropouts == tracks.dropouts and got.backend == tracks.backend
+    for h in ("L", "R"):
+        for name in ("keypoints_2d", "keypoints_3d", "center_3d", "center_mono_3d", "rotation", "grip",
+                     "articulation", "contact_distance", "interpolated"):
+            np.testing.assert_array_equal(getattr(got[h], name), getattr(tracks[h], name), err_msg=name)
 
 
-def test_a_stream_ending_early_is_named_from_the_child_process(scene, tmp_path):
-    """The child process's error reaches the caller whole, as the inline tracker raises it: which
-    file stops decoding, at which frame."""
+def test_a_stream_that_stops_decoding_is_named(scene, tmp_path):
+    """A right video shorter than the frame count: the error names the file and the frame, raised
+    from the decoding thread where the tracker reaches that frame."""
     from dataclasses import replace as _replace
 
     from yoto_pipeline.demo.errors import DemoError
@@ -318,7 +318,6 @@ def test_a_stream_ending_early_is_named_from_the_child_process(scene, tmp_path):
     raw = scene.write_raw_video(tmp_path / "raw_long", frames)
     short = scene.write_raw_video(tmp_path / "raw_short", frames[:4])
     cut = _replace(raw, right_path=short.right_path)
-    for child in (True, False):
-        with pytest.raises(DemoError, match=r"raw_short/right.mp4: frame 4 does not decode") as info:
-            track_hands(cut, "glove", None, child_process=child)
-        assert info.value.frame == 4 and info.value.file.endswith("raw_short/right.mp4")
+    with pytest.raises(DemoError, match=r"raw_short/right.mp4: frame 4 does not decode") as info:
+        track_hands(cut, "glove", None)
+    assert info.value.frame == 4 and info.value.file.endswith("raw_short/right.mp4")

@@ -490,3 +490,15 @@ def test_prefetched_frames_keep_order_errors_and_stop_early():
     time.sleep(0.3)
     assert len(produced) == n <= 5 + 3 + 2
     assert not any(t.name == "frame-prefetch" for t in threading.enumerate())
+
+
+def test_errors_pickle_with_their_parts():
+    """A worker process's error reaches the parent with the frame, hand and file it names."""
+    import pickle
+
+    from yoto_pipeline.demo.errors import DemoError
+
+    e = pickle.loads(pickle.dumps(PerceptionError("no markers", frame=3, hand="L", source="left.mp4")))
+    assert (str(e), e.frame, e.hand, e.source) == ("[left.mp4, frame 3, hand L] no markers", 3, "L", "left.mp4")
+    d = pickle.loads(pickle.dumps(DemoError("right.mp4: frame 4 does not decode", file="right.mp4", frame=4)))
+    assert (str(d), d.file, d.frame, d.field) == ("right.mp4: frame 4 does not decode", "right.mp4", 4, None)

@@ -18,7 +18,7 @@ class DemoError(RuntimeError):
         self.frame = frame
 
     def __reduce__(self):
-        # pickled whole (the hand tracker reads the video in a child process)
+        # pickled whole, with its parts (a worker process hands its errors to the parent)
         return _rebuild, (type(self), str(self), self.file, self.field, self.frame)
 
 

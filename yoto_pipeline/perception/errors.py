@@ -26,7 +26,7 @@ class PerceptionError(RuntimeError):
         super().__init__(f"{prefix}{message}")
 
     def __reduce__(self):
-        # pickled whole (the hand tracker's child process hands its errors to the parent)
+        # pickled whole, with its parts (a worker process hands its errors to the parent)
         return _rebuild, (type(self), self.message, self.frame, self.hand, self.source)
 
 

@@ -25,10 +25,9 @@ track_hands(raw, backend, objects) runs one pass over the video:
 The monocular centre uses the left image alone: depth from the markers' apparent radius
 (f * MARKER_RADIUS_M / r_px) or, for bare hands, from the apparent wrist-to-middle-tip span.
 
-The pass has two halves. The first (_FrameObserver: decoding, detection, lifting, the right view's
-help, the monocular estimate) depends on the frames alone; the second (_track: the glove fits,
-contact and grip, the refits over runs) on the first. track_hands runs the first in a child process
-beside the second where a second CPU can (streams.in_child_process); the tracks are the same.
+The pass has two halves: what each frame pair shows (_FrameObserver: detection, lifting, the right
+view's help, the monocular markers), which depends on the frames alone, and what follows from it
+(_track: the glove fits, contact and grip, the refits over runs).
 """
 from __future__ import annotations
 
@@ -51,7 +50,7 @@ from .errors import PerceptionError
 from .hand_fit import HandFit, HandFitConfig, Rays, fit_hand, quality_weights
 from .hand_pose import slerp_rotations, tcp_rotation
 from .stereo import StereoRig
-from .streams import in_child_process, prefetched
+from .streams import prefetched
 
 THUMB_TIP, PINKY_TIP = KEYPOINTS.index("thumb_tip"), KEYPOINTS.index("pinky_tip")
 
@@ -708,15 +707,14 @@ class _Observation:
 
 
 @dataclass(frozen=True)
-class _MonocularCentres:
-    """Per hand (T, 3): the monocular-only estimate's hand centres (before gap interpolation)."""
-    centres: dict[str, np.ndarray]
+class _MonocularMarkers:
+    """Per hand (T, 6, 3): the markers of the monocular-only estimate, every frame (NaN unseen)."""
+    markers: dict[str, np.ndarray]
 
 
 class _FrameObserver:
     """The tracker's first half: per frame pair, detection, stereo lifting and the right view's help.
-    It depends on the frames alone (and its detectors' own tracking state), so it may run ahead of
-    the second half, in another process (track_hands)."""
+    It depends on the frames alone (and its detectors' own tracking state), not on the fits."""
 
     def __init__(self, calibration: StereoCalibration, backend: str | HandBackend, backend_options: dict | None,
                  cfg: TrackingConfig):
@@ -739,7 +737,7 @@ class _FrameObserver:
         self.mono: dict[str, list[np.ndarray]] = {h: [] for h in HANDS}
 
     def stream(self, frames: Iterable[tuple[np.ndarray, np.ndarray]], fps: float, source: str = "") -> Iterator:
-        """_ObserverInfo, then an _Observation per frame pair, then the _MonocularCentres."""
+        """_ObserverInfo, then an _Observation per frame pair, then the _MonocularMarkers."""
         yield _ObserverInfo(self.backend.name, self.glove_markers)
         for f, pair in enumerate(frames):
             try:
@@ -747,7 +745,7 @@ class _FrameObserver:
             except (TypeError, ValueError) as exc:
                 raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
             yield self.observe(f, left, right, fps, source)
-        yield self.monocular_centres(fps)
+        yield self.monocular_markers()
 
     def observe(self, f: int, left: np.ndarray, right: np.ndarray, fps: float, source: str = "") -> _Observation:
         cfg, rig, det_backend = self.cfg, self.rig, self.backend
@@ -808,33 +806,26 @@ class _FrameObserver:
                                    else np.full((N_KEYPOINTS, 3), np.nan))
         return _Observation(f, left, right, dets, lifted, right_only)
 
-    def monocular_centres(self, fps: float) -> _MonocularCentres:
-        """The monocular-only estimate of every frame so far: its markers filled over short gaps and,
-        for glove markers, completed by the glove model like the stereo ones. They all sit at one
-        estimated depth, so the model fits them with a tolerance for that flatness (MONO_FIT)."""
-        window = max(1, int(round(self.cfg.fill_window_s * fps)))
-        out = {}
-        for hand in HANDS:
-            measured = (np.array(self.mono[hand], float) if self.mono[hand]
-                        else np.zeros((0, N_KEYPOINTS, 3)))
-            mono, _ = fill_markers(measured, window)
-            if self.glove_markers:
-                mono = _complete_with_model(measured, mono, {}, hand, MONO_FIT)
-            out[hand] = _center_rotation(mono)[0]
-        return _MonocularCentres(out)
+    def monocular_markers(self) -> _MonocularMarkers:
+        return _MonocularMarkers({h: np.array(self.mono[h], float) if self.mono[h] else np.zeros((0, N_KEYPOINTS, 3))
+                                  for h in HANDS})
 
 
-def _observe_video(raw: Any, backend: str, backend_options: dict | None, cfg: TrackingConfig, source: str) -> Iterator:
-    """The first half's stream of a RawVideo (the child process's work in track_hands)."""
-    observer = _FrameObserver(raw.calibration, backend, backend_options, cfg)
-    yield from observer.stream(_pairs(raw, source), float(raw.fps), source)
+def _monocular_centres(markers: np.ndarray, hand: str, glove_markers: bool, window: int) -> np.ndarray:
+    """(T, 3) centres of the monocular-only estimate: its markers filled over short gaps and, for
+    glove markers, completed by the glove model like the stereo ones. They all sit at one estimated
+    depth, so the model fits them with a tolerance for that flatness (MONO_FIT)."""
+    mono, _ = fill_markers(markers, window)
+    if glove_markers:
+        mono = _complete_with_model(markers, mono, {}, hand, MONO_FIT)
+    return _center_rotation(mono)[0]
 
 
 def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: StereoCalibration, fps: float,
                  n_frames: int | None = None, backend: str | HandBackend = "glove", objects: Any = None,
                  config: TrackingConfig | None = None, backend_options: dict | None = None,
                  progress: bool | Callable[[int, int | None], None] = False, source: str = "") -> HandTracks:
-    """Track both hands over (left, right) RGB uint8 frame pairs (see track_hands), in this process."""
+    """Track both hands over (left, right) RGB uint8 frame pairs (see track_hands)."""
     cfg = config or TrackingConfig()
     _check_fps(fps, source)
     observer = _FrameObserver(calibration, backend, backend_options, cfg)
@@ -880,9 +871,9 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
         from tqdm import tqdm
         bar = tqdm(total=n_frames, desc="hand tracks", unit="frame")
     f = -1
-    mono: _MonocularCentres | None = None
+    mono: _MonocularMarkers | None = None
     for obs in stream:
-        if isinstance(obs, _MonocularCentres):
+        if isinstance(obs, _MonocularMarkers):
             mono = obs
             continue
         f, left, right = obs.frame, obs.left, obs.right
@@ -1016,7 +1007,8 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
         center, R = _center_rotation(filled)
         tr.center_3d, f_c = interpolate_gaps(center, max_gap)
         tr.rotation, f_r = interpolate_gaps(R, max_gap, rotations=True)
-        tr.center_mono_3d, _ = interpolate_gaps(mono.centres[hand], max_gap)
+        tr.center_mono_3d, _ = interpolate_gaps(_monocular_centres(mono.markers[hand], hand, fits_wanted, window),
+                                                max_gap)
         tr.interpolated = f_c | f_r
         tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
         tr.articulation = np.array([fits[hand][t].shape if fits[hand].get(t) is not None else np.full(3, np.nan)
@@ -1029,52 +1021,27 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
 
 def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: Any = None,
                 config: TrackingConfig | None = None, backend_options: dict | None = None,
-                progress: bool | Callable[[int, int | None], None] = False,
-                child_process: bool | None = None) -> HandTracks:
+                progress: bool | Callable[[int, int | None], None] = False) -> HandTracks:
     """The hand_tracks stage: both hands of a RawVideo (left.mp4/right.mp4 + calibration), with
     the named backend ("glove", "mediapipe", or a HandBackend instance) and, for contact, the
     object observation of the first frame (None: contact is checked wherever the hand is seen).
-
-    child_process: whether the tracker's first half (decoding, detection, stereo lifting: it depends
-    on the frames alone) runs in a child process beside the second (the glove fits, contact); None
-    decides: yes for a RawVideo, a backend given by name and two or more CPUs. The tracks are the
-    same either way."""
+    The video is decoded on a thread of its own, ahead of the tracker."""
     cfg = config or TrackingConfig()
     source = str(getattr(raw, "folder", "") or "")
     fps = float(raw.fps)
     _check_fps(fps, source)
-    if child_process is None:
-        child_process = _child_process_pays(raw, backend)
-    if child_process:
-        stream = in_child_process(_observe_video, (raw, backend, backend_options, cfg, source), OBSERVED_AHEAD)
-    else:
-        stream = _FrameObserver(raw.calibration, backend, backend_options, cfg).stream(_pairs(raw, source), fps,
-                                                                                       source)
+    stream = _FrameObserver(raw.calibration, backend, backend_options, cfg).stream(_pairs(raw, source), fps, source)
     try:
         return _track(stream, raw.calibration, fps, int(raw.n_frames), objects, cfg, progress, source)
     finally:
-        stream.close()   # ends the child (or the decoding thread) at once should the second half fail
+        stream.close()   # ends the decoding thread at once should the tracker fail
 
 
-OBSERVED_AHEAD = 8   # frames the first half may run ahead of the second: ~15 MB of images at 640x480
-PREFETCH_PAIRS = 8   # decoded pairs waiting for the first half: ~7 MB
-
-
-def _child_process_pays(raw: Any, backend: Any) -> bool:
-    """A child process is worth its start (~1 s: a fresh interpreter imports the tracker) where a
-    second CPU runs it, and possible where what it needs pickles: a RawVideo and a backend name."""
-    from ..demo.ingest import RawVideo
-
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cpus = os.cpu_count() or 1
-    return cpus >= 2 and isinstance(raw, RawVideo) and isinstance(backend, str)
+PREFETCH_PAIRS = 8   # decoded pairs waiting for the tracker: ~7 MB at 640x480
 
 
 def _pairs(raw: Any, source: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """(left, right) frames of a RawVideo, decoded ahead on a thread of their own: decoding
-    (OpenCV/FFmpeg) releases the GIL and is independent of the tracking."""
+    """(left, right) frames of a RawVideo, decoded ahead on a thread of their own (streams.prefetched)."""
     return prefetched(_decoded_pairs(raw, source), PREFETCH_PAIRS)
 
 
