@@ -14,8 +14,9 @@ rotations Q R).
 Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
 from a point of the object it moves with (the store's action_anchor; the cloud centroid where it
 moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is the middle of the object's
-points' box along the frame's axes (object_anchor_point "bounds"; the centroid of the points before,
-which a partial stereo view moves by centimetres with the placement) and is as equivariant as c, so nothing above changes; what changes is what the network must learn. On
+points' box along the frame's axes (object_anchor_point "bounds"; or the points' centroid, which a
+partial stereo view of a plain object moves by centimetres with its placement). It is as
+equivariant as c, so nothing above changes; what changes is what the network must learn. On
 pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
 over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
 independently, so where the item lies relative to the whole cloud is something the network would
