@@ -337,6 +337,20 @@ def test_release_arrival_is_fitted_before_the_fingers_open():
     assert refine_arrivals(seg, [blind], n, fps, cfg)[0].end - end >= 3
 
 
+def _recorded_movers(fixture: str, fps: float, cfg):
+    """Both hands' HandMotion from tracks recorded from the tracker (tests/fixtures), and their joint
+    activity, as extract_keyframes derives them for a move of both hands."""
+    from yoto_pipeline.keyframes.extract import hand_motion, joint_activity
+    rec = np.load(ROOT / "tests" / "fixtures" / fixture)
+    movers = []
+    for hand in ("L", "R"):
+        track = HandTrack.empty(len(rec[f"{hand}_center_3d"]))
+        for key in ("center_3d", "rotation", "keypoints_3d", "grip", "articulation", "detected"):
+            setattr(track, key, rec[f"{hand}_{key}"].astype(getattr(track, key).dtype))
+        movers.append(hand_motion(track, fps, hand, cfg))
+    return movers, joint_activity(movers)
+
+
 def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     """flip_basket's tracks around its keyframe 2 (frames 40-110 of the synthetic demonstration,
     recorded from the tracker; the truth's arrival is frame 80): both hands carry the basket, the
@@ -345,20 +359,11 @@ def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     as well it came 3 frames late."""
     from dataclasses import replace as _replace
 
-    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
-                                                 refine_arrivals)
-    rec = np.load(ROOT / "tests" / "fixtures" / "flip_basket_hidden_hand_tracks.npz")
+    from yoto_pipeline.keyframes.extract import ExtractionConfig, motion_segments, refine_arrivals
     fps, lo, truth = 20.0, 40, 80
     cfg = ExtractionConfig()
-    movers = []
-    for hand in ("L", "R"):
-        track = HandTrack.empty(len(rec[f"{hand}_center_3d"]))
-        for key in ("center_3d", "rotation", "keypoints_3d", "grip", "articulation", "detected"):
-            setattr(track, key, rec[f"{hand}_{key}"].astype(getattr(track, key).dtype))
-        movers.append(hand_motion(track, fps, hand, cfg))
+    movers, joint = _recorded_movers("flip_basket_hidden_hand_tracks.npz", fps, cfg)
     n = len(movers[0].valid)
-    wl, wr = (m.observed.astype(float) + 1e-3 for m in movers)
-    joint = (wl * movers[0].activity + wr * movers[1].activity) / (wl + wr)
     seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
     assert len(seg) == 1, seg
     assert not movers[1].observed[seg[0].end - 6:seg[0].end + 6].any()
@@ -376,20 +381,11 @@ def test_a_move_the_hands_time_differently_keeps_its_crossing():
     other two moves of the stretch, where the hands agree, keep their fitted ends."""
     from dataclasses import replace as _replace
 
-    from yoto_pipeline.keyframes.extract import (ExtractionConfig, hand_motion, motion_segments,
-                                                 refine_arrivals)
-    rec = np.load(ROOT / "tests" / "fixtures" / "uncover_lid_set_down_tracks.npz")
+    from yoto_pipeline.keyframes.extract import ExtractionConfig, motion_segments, refine_arrivals
     fps, lo, truth = 20.0, 230, 280
     cfg = ExtractionConfig()
-    movers = []
-    for hand in ("L", "R"):
-        track = HandTrack.empty(len(rec[f"{hand}_center_3d"]))
-        for key in ("center_3d", "rotation", "keypoints_3d", "grip", "articulation", "detected"):
-            setattr(track, key, rec[f"{hand}_{key}"].astype(getattr(track, key).dtype))
-        movers.append(hand_motion(track, fps, hand, cfg))
+    movers, joint = _recorded_movers("uncover_lid_set_down_tracks.npz", fps, cfg)
     n = len(movers[0].valid)
-    wl, wr = (m.observed.astype(float) + 1e-3 for m in movers)
-    joint = (wl * movers[0].activity + wr * movers[1].activity) / (wl + wr)
     seg = motion_segments(joint, fps, cfg, movers=movers, together=True)
     k = next(i for i, m in enumerate(seg) if m.start < truth - lo < m.end + 5)
     own = [refine_arrivals(seg, [m], n, fps, cfg)[k].end + lo - truth for m in movers]

@@ -841,6 +841,13 @@ class _ObjectTracker:
             self.was_lifted[name] = False
 
 
+def joint_activity(movers: list[HandMotion]) -> np.ndarray:
+    """(T,) both hands' activity, each weighed where it is observed (a gap filled by interpolation,
+    or a pose carried on a single marker, says little): the activity of a move of both hands."""
+    w = [m.observed.astype(float) + 1e-3 for m in movers]
+    return sum(wi * m.activity for wi, m in zip(w, movers)) / sum(w)
+
+
 def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
                       config: ExtractionConfig | None = None) -> Keyframes:
     """The keyframes asset from hand tracks (perception.tracks.HandTracks), the task (its synchrony
@@ -859,12 +866,8 @@ def extract_keyframes(tracks: Any, task: LoadedTask, objects: Any = None,
     # 1. pauses
     segs: dict[str, list[Motion]] = {}
     if sync:
-        # both hands' evidence, each where it is observed (a gap filled by interpolation, or a pose
-        # carried on a single marker, says little)
-        wl = motions["L"].observed.astype(float) + 1e-3
-        wr = motions["R"].observed.astype(float) + 1e-3
-        joint = (wl * motions["L"].activity + wr * motions["R"].activity) / (wl + wr)
         movers = [motions["L"], motions["R"]]
+        joint = joint_activity(movers)
         segs["LR"] = drop_grip_settling(motion_segments(joint, fps, cfg, movers=movers, together=True), movers,
                                         fps, cfg)
         if cfg.refine_arrivals:

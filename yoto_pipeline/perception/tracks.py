@@ -685,31 +685,13 @@ def _refit_hidden(fits: dict[int, HandFit | None], inputs: dict[int, tuple], han
 
 # --------------------------------------------------------------------------- the stage
 
-@dataclass(frozen=True)
-class _ObserverInfo:
-    """What the tracker needs to know of the detector: its name and whether its keypoints are glove
-    markers (marker_layout), which the glove fits need."""
-    name: str
-    glove_markers: bool
-
-
 @dataclass
 class _Observation:
     """What one frame pair shows of the hands before any fit (the tracker's first half): the final
-    detections, their stereo-lifted markers, the markers only the right view shows, and the images
-    (contact looks at them again)."""
-    frame: int
-    left: np.ndarray
-    right: np.ndarray
+    detections, their stereo-lifted markers and the markers only the right view shows."""
     dets: dict[str, HandDetection]
     lifted: dict[str, np.ndarray]
     right_only: dict[str, np.ndarray]
-
-
-@dataclass(frozen=True)
-class _MonocularMarkers:
-    """Per hand (T, 6, 3): the markers of the monocular-only estimate, every frame (NaN unseen)."""
-    markers: dict[str, np.ndarray]
 
 
 class _FrameObserver:
@@ -735,17 +717,6 @@ class _FrameObserver:
             self.right_backend.reset()
             self.swapped = StereoRig(swapped_calibration(calibration), rectify=False)
         self.mono: dict[str, list[np.ndarray]] = {h: [] for h in HANDS}
-
-    def stream(self, frames: Iterable[tuple[np.ndarray, np.ndarray]], fps: float, source: str = "") -> Iterator:
-        """_ObserverInfo, then an _Observation per frame pair, then the _MonocularMarkers."""
-        yield _ObserverInfo(self.backend.name, self.glove_markers)
-        for f, pair in enumerate(frames):
-            try:
-                left, right = pair
-            except (TypeError, ValueError) as exc:
-                raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
-            yield self.observe(f, left, right, fps, source)
-        yield self.monocular_markers()
 
     def observe(self, f: int, left: np.ndarray, right: np.ndarray, fps: float, source: str = "") -> _Observation:
         cfg, rig, det_backend = self.cfg, self.rig, self.backend
@@ -804,11 +775,11 @@ class _FrameObserver:
         for hand in HANDS:
             self.mono[hand].append(_mono_points(rig, det_backend, dets[hand], cfg) if hand in dets
                                    else np.full((N_KEYPOINTS, 3), np.nan))
-        return _Observation(f, left, right, dets, lifted, right_only)
+        return _Observation(dets, lifted, right_only)
 
-    def monocular_markers(self) -> _MonocularMarkers:
-        return _MonocularMarkers({h: np.array(self.mono[h], float) if self.mono[h] else np.zeros((0, N_KEYPOINTS, 3))
-                                  for h in HANDS})
+    def monocular_markers(self, hand: str) -> np.ndarray:
+        """(T, 6, 3) the monocular-only estimate's markers of every frame observed (NaN unseen)."""
+        return np.array(self.mono[hand], float) if self.mono[hand] else np.zeros((0, N_KEYPOINTS, 3))
 
 
 def _monocular_centres(markers: np.ndarray, hand: str, glove_markers: bool, window: int) -> np.ndarray:
@@ -829,7 +800,7 @@ def track_frames(frames: Iterable[tuple[np.ndarray, np.ndarray]], calibration: S
     cfg = config or TrackingConfig()
     _check_fps(fps, source)
     observer = _FrameObserver(calibration, backend, backend_options, cfg)
-    return _track(observer.stream(frames, fps, source), calibration, fps, n_frames, objects, cfg, progress, source)
+    return _track(observer, frames, fps, n_frames, objects, cfg, progress, source)
 
 
 def _check_fps(fps: float, source: str) -> None:
@@ -837,15 +808,12 @@ def _check_fps(fps: float, source: str) -> None:
         raise PerceptionError(f"frame rate {fps!r} is not positive", source=source or None)
 
 
-def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frames: int | None, objects: Any,
-           cfg: TrackingConfig, progress: bool | Callable[[int, int | None], None], source: str) -> HandTracks:
-    """The tracker's second half over the first half's stream (_FrameObserver.stream): the glove fits,
-    contact and grip per frame, then the refits over runs, the fill and the interpolation."""
-    info = next(stream)
-    if not isinstance(info, _ObserverInfo):
-        raise PerceptionError(f"the frame observer's stream began with {type(info).__name__}, not its info",
-                              source=source or None)
-    rig = StereoRig(calibration)
+def _track(observer: _FrameObserver, frames: Iterable[tuple[np.ndarray, np.ndarray]], fps: float,
+           n_frames: int | None, objects: Any, cfg: TrackingConfig,
+           progress: bool | Callable[[int, int | None], None], source: str) -> HandTracks:
+    """Per frame pair the observer's first half, then the second: the glove fits, contact and grip;
+    after the last frame the refits over runs, the fill and the interpolation."""
+    rig = observer.rig
     clouds = object_clouds(objects)
     window = max(1, int(round(cfg.fill_window_s * fps)))
 
@@ -855,7 +823,7 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
     touches: dict[str, list[bool]] = {h: [] for h in HANDS}
     contact = ContactTracker(clouds, cfg.contact)
     last_seen = {h: np.full(N_KEYPOINTS, -1) for h in HANDS}  # frame each marker was last lifted
-    fits_wanted = info.glove_markers  # its keypoints follow glove.marker_layout
+    fits_wanted = observer.glove_markers  # its keypoints follow glove.marker_layout
     fits: dict[str, dict[int, HandFit | None]] = {h: {} for h in HANDS}
     fit_inputs: dict[str, dict[int, tuple]] = {h: {} for h in HANDS}   # per frame: (lifted markers, rays, quality)
     last_fit: dict[str, HandFit | None] = {h: None for h in HANDS}
@@ -871,12 +839,12 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
         from tqdm import tqdm
         bar = tqdm(total=n_frames, desc="hand tracks", unit="frame")
     f = -1
-    mono: _MonocularMarkers | None = None
-    for obs in stream:
-        if isinstance(obs, _MonocularMarkers):
-            mono = obs
-            continue
-        f, left, right = obs.frame, obs.left, obs.right
+    for f, pair in enumerate(frames):
+        try:
+            left, right = pair
+        except (TypeError, ValueError) as exc:
+            raise PerceptionError("expected a (left, right) image pair", frame=f, source=source or None) from exc
+        obs = observer.observe(f, left, right, fps, source)
         dets, lifted, right_only = obs.dets, obs.lifted, obs.right_only
         all_uv = np.concatenate([d.keypoints for d in dets.values()]) if dets else np.zeros((0, 2))
         all_r = (np.concatenate([d.radius_px if d.radius_px is not None else np.full(N_KEYPOINTS, np.nan)
@@ -973,8 +941,6 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
                               source=source or None)
     if T == 0:
         raise PerceptionError("the video has no frames", source=source or None)
-    if mono is None:
-        raise PerceptionError("the frame observer ended without its monocular estimate", source=source or None)
 
     if fits_wanted and cfg.refit_hidden:
         # stretches where the fingers were hidden: refitted backward from the next full view where
@@ -1007,8 +973,8 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
         center, R = _center_rotation(filled)
         tr.center_3d, f_c = interpolate_gaps(center, max_gap)
         tr.rotation, f_r = interpolate_gaps(R, max_gap, rotations=True)
-        tr.center_mono_3d, _ = interpolate_gaps(_monocular_centres(mono.markers[hand], hand, fits_wanted, window),
-                                                max_gap)
+        tr.center_mono_3d, _ = interpolate_gaps(_monocular_centres(observer.monocular_markers(hand), hand,
+                                                                   fits_wanted, window), max_gap)
         tr.interpolated = f_c | f_r
         tr.grip = remove_short_runs(np.array(grips[hand], np.int8), cfg.contact.min_duration_frames)
         tr.articulation = np.array([fits[hand][t].shape if fits[hand].get(t) is not None else np.full(3, np.nan)
@@ -1016,7 +982,7 @@ def _track(stream: Iterator, calibration: StereoCalibration, fps: float, n_frame
         tr.touching = remove_short_runs(np.array(touches[hand], np.int8), cfg.contact.min_duration_frames).astype(bool)
         hands[hand] = tr
         all_drop += dropouts(tr.tracked, hand)
-    return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), info.name)
+    return HandTracks(float(fps), T, hands, sorted(all_drop, key=lambda d: (d[1], d[0])), observer.backend.name)
 
 
 def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: Any = None,
@@ -1030,11 +996,12 @@ def track_hands(raw: "RawVideo", backend: str | HandBackend = "glove", objects: 
     source = str(getattr(raw, "folder", "") or "")
     fps = float(raw.fps)
     _check_fps(fps, source)
-    stream = _FrameObserver(raw.calibration, backend, backend_options, cfg).stream(_pairs(raw, source), fps, source)
+    observer = _FrameObserver(raw.calibration, backend, backend_options, cfg)
+    frames = _pairs(raw, source)
     try:
-        return _track(stream, raw.calibration, fps, int(raw.n_frames), objects, cfg, progress, source)
+        return _track(observer, frames, fps, int(raw.n_frames), objects, cfg, progress, source)
     finally:
-        stream.close()   # ends the decoding thread at once should the tracker fail
+        frames.close()   # ends the decoding thread at once should the tracker fail
 
 
 PREFETCH_PAIRS = 8   # decoded pairs waiting for the tracker: ~7 MB at 640x480
