@@ -1,12 +1,14 @@
 """Re-run a finished pipeline run's evaluation protocol on the current code, checkpoints unchanged.
 
-    python benchmarks/reevaluate.py RUNS TASK METHOD
+    python benchmarks/reevaluate.py RUNS TASK METHOD [--trials-profile PROFILE]
 
 RUNS is a `--runs` folder of scripts/demo.py (it holds <task>/injected_motion and
-<task>/checkpoint/<method>/policy.pt). The task file's cpu-profile trials (evaluate.protocol) run
-through evaluate.trial.run_trial one by one, without videos; a line per trial and the in-distribution
-and held-out counts go to stdout. For A/B runs of an execution-layer change on the same policies
-and trials (BENCHMARKS.md: the virtual floor on the fifth session's pull_drawer checkpoints).
+<task>/checkpoint/<method>/policy.pt). The task file's trials (evaluate.protocol) run through
+evaluate.trial.run_trial one by one, without videos; a line per trial and the in-distribution and
+held-out counts go to stdout. The trials are those of the cpu profile unless --trials-profile names
+another (`paper`: the paper's trial counts, e.g. for cpu-trained checkpoints). For A/B runs of an
+execution-layer change on the same policies and trials (BENCHMARKS.md: the virtual floor on the
+fifth session's pull_drawer checkpoints), and for a larger protocol on the same checkpoints.
 """
 from __future__ import annotations
 
@@ -26,16 +28,20 @@ from yoto_pipeline.spec import load_task  # noqa: E402
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 3:
-        print(__doc__, file=sys.stderr)
-        return 2
-    runs, task_name, method = Path(argv[0]), argv[1], argv[2]
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", type=Path)
+    ap.add_argument("task")
+    ap.add_argument("method")
+    ap.add_argument("--trials-profile", default="cpu", help="the profile whose trial counts run (default: cpu)")
+    args = ap.parse_args(argv)
+    runs, task_name, method = args.runs, args.task, args.method
     specs = Path(os.environ.get("YOTO_TASK_SPECS") or REPO / "task_specs")
     task = load_task(specs / f"{task_name}.yaml")
     motion = InjectedMotion.load(runs / task_name / "injected_motion")
     policy = load_policy(runs / task_name / "checkpoint" / method / "policy.pt")
     ok, n = {"id": 0, "ood": 0}, {"id": 0, "ood": 0}
-    for trial in plan_trials(task.spec, "cpu", method, task.spec.evaluation.seed):
+    for trial in plan_trials(task.spec, args.trials_profile, method, task.spec.evaluation.seed):
         res, _ = run_trial(task, motion, policy, trial, record_video=False)
         n[trial.split] += 1
         ok[trial.split] += bool(res.success)

@@ -168,8 +168,10 @@ training:
     quick: {epochs: 3, batch_size: 16, augmentation_multiplier: 5, num_points: 256, max_rollouts: 4,
             eval_trials_per_combination: 1}
     paper: {epochs: 500, batch_size: 64, augmentation_multiplier: 100, num_points: 1024}
-    # the largest profile this 2-core machine trains and evaluates for every method in minutes per task
+    # the largest profile this 2-core machine trains for every method in minutes per task; evaluated with
+    # the paper's trial counts (evaluation.trials_per_combination; one per combination gave 4-18 trials a
+    # task, one trial moving its rate by 6-25 points)
     cpu: {epochs: 40, batch_size: 32, learning_rate: 1.0e-3, augmentation_multiplier: 25, num_points: 512,
-          max_rollouts: 24, eval_trials_per_combination: 1}
+          max_rollouts: 24}
 
 schedule: {cron: "0 2 * * 1", timezone: UTC}

@@ -218,11 +218,12 @@ def _code(pts: torch.Tensor, seed: int = 0) -> EquivariantCode:
 
 
 def test_object_anchored_positions_are_measured_from_their_objects_points(store):
-    """BiDP's anchors: a step tied to object o is measured from the middle of o's points' box in the
-    policy's frame (2nd to 98th percentile, as numpy's), a step of an arm still at home (anchor -1) or
-    of an object with no point in the cloud from the cloud's centroid."""
+    """BiDP's anchors at "bounds": a step tied to object o is measured from the middle of o's points'
+    box in the policy's frame (2nd to 98th percentile, as numpy's), a step of an arm still at home
+    (anchor -1) or of an object with no point in the cloud from the cloud's centroid."""
     model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "bounds" and model.needs_labels
+    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "top" and model.needs_labels
+    model.config = cfg.model_copy(update={"object_anchor_point": "bounds"})
     assert set(model.step_anchor.flatten().tolist()) == {0, 1}  # toy_async: L the cabinet, R the item
     anchors = model.step_anchor.clone()
     anchors[0, 0] = -1                                            # as if the first step were the world's
@@ -261,3 +262,27 @@ def test_centroid_anchors_of_older_checkpoints(store):
     s, g = (int(v) for v in torch.nonzero(model.step_anchor == 1)[0])
     for b in range(2):
         torch.testing.assert_close(centres[b, s, g], pts[b][lab[b] == 1].mean(0))
+
+
+def test_top_anchors_sit_on_the_objects_top(store):
+    """object_anchor_point "top": across, the middle of the object's box in the policy's frame; along
+    the frame's up axis (its third), the box's top (98th percentile), where a camera above the table
+    sees every placement of an object. Needs a frame with an up axis."""
+    model, cfg, layout, data = _policy(store, "bidp")
+    assert cfg.object_anchor_point == "top"   # BiDP's default
+    pts, lab = data["points"][:2], data["labels"][:2]
+    code = _code(pts, seed=4)
+    centres = model._centres(pts, lab, code)
+    s, g = (int(v) for v in torch.nonzero(model.step_anchor == 1)[0])
+    for b in range(2):
+        R, c = code.frame[b].double().numpy(), code.center[b].double().numpy()
+        local = (pts[b][lab[b] == 1].double().numpy() - c) @ R
+        lo, hi = np.percentile(local, 2, 0), np.percentile(local, 98, 0)
+        want = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
+        torch.testing.assert_close(centres[b, s, g], torch.as_tensor(R @ want + c, dtype=pts.dtype))
+    with pytest.raises(ValueError, match="third axis is up"):
+        PolicyConfig.model_validate({**cfg.to_json_dict(), "encoder": {**cfg.encoder.model_dump(), "frame": "learned"}})
+    # only object anchors read it: a cloud-anchored policy's weights (its digest) do not depend on it
+    cloud = cfg.model_copy(update={"action_anchor": "cloud"})
+    assert cloud.digest() == cloud.model_copy(update={"object_anchor_point": "bounds"}).digest()
+    assert cfg.digest() != cfg.model_copy(update={"object_anchor_point": "bounds"}).digest()

@@ -14,8 +14,9 @@ rotations Q R).
 Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
 from a point of the object it moves with (the store's action_anchor; the cloud centroid where it
 moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is the middle of the object's
-points' box along the frame's axes (object_anchor_point "bounds"; or the points' centroid, which a
-partial stereo view of a plain object moves by centimetres with its placement). It is as
+points' box across the frame's horizontal axes and the box's top along its up axis
+(object_anchor_point "top"; "bounds", the box's middle in height too; or the points' centroid,
+which a partial stereo view of a plain object moves by centimetres with its placement). It is as
 equivariant as c, so nothing above changes; what changes is what the network must learn. On
 pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
 over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
@@ -51,7 +52,7 @@ SPREAD = 3.0
 # relative to the objects is not blown up into noise
 MIN_SIGMA = 5e-3
 FIT_CHUNK = 256
-# an object anchor at "bounds" (PolicyConfig.object_anchor_point): the box between these quantiles of
+# an object anchor at "top" or "bounds" (PolicyConfig.object_anchor_point): the box between these quantiles of
 # the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
 BOUNDS_QUANTILE = 0.02
 
@@ -100,7 +101,8 @@ class BiDPPolicy(DiffusionPolicy):
     def _centres(self, points: torch.Tensor, labels: torch.Tensor | None, code: EquivariantCode) -> torch.Tensor:
         """(B, S, G, 3) the point each predicted position is measured from: its anchor object's
         anchor point (config object_anchor_point: the middle of the points' box along the frame's axes,
-        or their centroid), or the cloud centroid (anchor -1, no labels, or an object with no point)."""
+        with its top in height for "top", or their centroid), or the cloud centroid (anchor -1, no
+        labels, or an object with no point)."""
         center = code.center
         B = points.shape[0]
         S, G = self.step_anchor.shape
@@ -110,8 +112,9 @@ class BiDPPolicy(DiffusionPolicy):
         n_obj = int(self.step_anchor.max()) + 1
         member = labels[..., None] == torch.arange(n_obj, device=labels.device)                  # (B, N, O)
         count = member.sum(dim=1)                                                                  # (B, O)
-        if self.config.object_anchor_point == "bounds":
-            obj_c = self._bounds_middles(points, member, count, code)
+        if self.config.object_anchor_point in ("bounds", "top"):
+            obj_c = self._bounds_middles(points, member, count, code,
+                                         top=self.config.object_anchor_point == "top")
         else:
             onehot = member.to(points.dtype)
             obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
@@ -121,11 +124,12 @@ class BiDPPolicy(DiffusionPolicy):
         return obj_c[:, idx].reshape(B, S, G, 3)
 
     def _bounds_middles(self, points: torch.Tensor, member: torch.Tensor, count: torch.Tensor,
-                        code: EquivariantCode) -> torch.Tensor:
+                        code: EquivariantCode, top: bool = False) -> torch.Tensor:
         """(B, O, 3) per object the middle of its points' box in the frame: halfway between the
         BOUNDS_QUANTILE and 1 - BOUNDS_QUANTILE quantiles (linear, as numpy's percentile) of each
-        frame coordinate. Measured in the equivariant frame, so it moves with the cloud as the
-        centroid does."""
+        frame coordinate; with `top`, the frame's third coordinate (up, in the frames that have one)
+        at the upper quantile instead. Measured in the equivariant frame, so it moves with the
+        cloud as the centroid does."""
         local = self._into(code.frame, points - code.center[:, None, :])                         # (B, N, 3)
         N = points.shape[1]
         rows = []
@@ -144,7 +148,10 @@ class BiDPPolicy(DiffusionPolicy):
                 v0 = srt.gather(1, i0[:, None, None].expand(-1, 1, 3))[:, 0]
                 v1 = srt.gather(1, i1[:, None, None].expand(-1, 1, 3))[:, 0]
                 ends.append(v0 + frac * (v1 - v0))
-            rows.append((ends[0] + ends[1]) / 2)
+            mid = (ends[0] + ends[1]) / 2
+            if top:
+                mid = torch.cat([mid[:, :2], ends[1][:, 2:]], dim=1)
+            rows.append(mid)
         mid = torch.stack(rows, dim=1)                                                             # (B, O, 3)
         mid = torch.where(count[..., None] > 0, mid, torch.zeros_like(mid))
         return self._out(code.frame, mid) + code.center[:, None, :]
