@@ -45,7 +45,12 @@ def main(argv: list[str]) -> int:
         res, _ = run_trial(task, motion, policy, trial, record_video=False)
         n[trial.split] += 1
         ok[trial.split] += bool(res.success)
-        why = f"{res.failure.reason}: {res.failure.detail[:90]}" if res.failure else ""
+        why = ""
+        if res.failure:
+            # the failing clauses of a predicate's report (its passing ones hide them past a line's length)
+            clauses = [c.strip() for c in res.failure.detail.replace("all(", "").split(";") if "FAIL" in c]
+            why = (f"{res.failure.reason} at {res.failure.substep}: "
+                   f"{'; '.join(clauses)[:240] if clauses else res.failure.detail[:160]}")
         print(trial.split, trial.index, res.success, why, flush=True)
     print(f"{task_name} {method}: in distribution {ok['id']}/{n['id']}, held out {ok['ood']}/{n['ood']}")
     return 0

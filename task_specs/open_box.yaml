@@ -205,9 +205,10 @@ training:
   # teaching's keyposes with 2 mm of noise open all four flaps in 1 of 6 trials): BiDP's frame turns
   # with the box's cloud (plan error on the cpu profile's training episodes 3.0 mm with it, 4.6 mm
   # without, at 40 epochs), and the cpu profile trains 120 epochs (1.0 mm; benchmarks/policy_frame.py).
-  # Its keyposes are measured from the centroid of the box's points, not the middle of their box (the
-  # default since the tenth session): on the cpu trials the middle's plans were 1-5 mm further off and
-  # opened no long flap (0/4 against 2/4; BENCHMARKS.md, tenth session)
+  # Its keyposes are measured from the centroid of the box's points, not the default anchor: on the cpu
+  # trials the box's middle put the plans 1-5 mm further off and opened no long flap (0/4 against 2/4;
+  # BENCHMARKS.md, tenth session); the box's top (the default since the eleventh) opened 3 of the
+  # paper's 20 trials against the centroid's 4
   overrides:
     bidp: {encoder.frame: object, object_anchor_point: centroid}
   profiles:
