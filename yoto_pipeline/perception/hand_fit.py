@@ -124,11 +124,11 @@ def _layout_derivatives(shape: np.ndarray, hand: str) -> np.ndarray:
 _EYE3 = np.eye(3)
 
 
-def _jacobian(params: np.ndarray, hand: str) -> np.ndarray:
+def _jacobian(params: np.ndarray, hand: str, R: np.ndarray | None = None, L: np.ndarray | None = None) -> np.ndarray:
     """(18, 9): the derivatives of the model markers' coordinates (M.reshape(-1) of _model) by the 9
-    parameters."""
-    R = pin.exp3(params[:3])
-    RL = layout(params[6:9], hand) @ R.T                                 # (6, 3) the markers less t
+    parameters. R, L: exp3(params[:3]) and layout(params[6:9], hand), where the caller has them."""
+    R = pin.exp3(params[:3]) if R is None else R
+    RL = (layout(params[6:9], hand) if L is None else L) @ R.T          # (6, 3) the markers less t
     RJ = R @ pin.Jexp3(params[:3])              # SO(3)'s right Jacobian: exp(w + d) ~ exp(w) exp(J_r d)
     J = np.empty((6, 3, 9))
     # d(R L)/dw = -R [L]x J_r(w) = -[R L]x (R J_r(w)); -[m]x c = c x m for each column c of R J_r
@@ -247,30 +247,34 @@ def _solve(pts: np.ndarray, used: np.ndarray, hand: str, x0: np.ndarray, ref_sha
     def per_group(r: np.ndarray) -> np.ndarray:
         return np.sqrt(np.bincount(groups, weights=r ** 2, minlength=n_groups))
 
-    def cost_of(p: np.ndarray) -> tuple[float, np.ndarray]:
-        r = A @ _model(p, hand).reshape(-1) + b
+    def cost_of(p: np.ndarray) -> tuple[float, tuple]:
+        # the rotation, layout and per-marker norms come back with the cost: the next iteration's
+        # Jacobian and Huber weights at an accepted step are of the same parameters
+        R, L = pin.exp3(p[:3]), layout(p[6:9], hand)
+        r = A @ (L @ R.T + p[3:6]).reshape(-1) + b
         g = per_group(r)
         huber = np.where(g <= k, 0.5 * g ** 2, k * (g - 0.5 * k))
         pr = prior_w * (p[6:9] - ref_shape)
-        return float(huber.sum() + 0.5 * pr @ pr), r
+        return float(huber.sum() + 0.5 * pr @ pr), (r, g, R, L)
 
-    cost, r = cost_of(x)
+    prior_w_sq = prior_w ** 2
+    cost, (r, g_norms, R, L) = cost_of(x)
     for _ in range(cfg.max_iterations):
-        J = A @ _jacobian(x, hand)                                  # (k, 9)
-        w = np.minimum(1.0, k / np.maximum(per_group(r), 1e-12))[groups]
+        J = A @ _jacobian(x, hand, R, L)                            # (k, 9)
+        w = np.minimum(1.0, k / np.maximum(g_norms, 1e-12))[groups]
         H = J.T @ (w[:, None] * J)
         g = J.T @ (w * r)
         H[6:, 6:] += prior_w2
-        g[6:] += prior_w ** 2 * (x[6:9] - ref_shape)
+        g[6:] += prior_w_sq * (x[6:9] - ref_shape)
         damping = np.diag(np.diag(H) + 1e-12)
         improved = False
         for _ in range(6):
             dx = -_small_solve(H + lam * damping, g)
             cand = x + dx
             cand[6:9] = _clip(cand[6:9], SHAPE_LO, SHAPE_HI)
-            c_cost, c_r = cost_of(cand)
+            c_cost, parts = cost_of(cand)
             if c_cost < cost:
-                x, cost, r, lam, improved = cand, c_cost, c_r, max(lam / 5, 1e-9), True
+                x, cost, (r, g_norms, R, L), lam, improved = cand, c_cost, parts, max(lam / 5, 1e-9), True
                 break
             lam *= 10
         if not improved or np.abs(dx[3:6]).max() < cfg.step_tol_m and np.abs(dx[:3]).max() < cfg.step_tol_rad:
