@@ -52,8 +52,8 @@ SPREAD = 3.0
 # relative to the objects is not blown up into noise
 MIN_SIGMA = 5e-3
 FIT_CHUNK = 256
-# an object anchor at "top" or "bounds" (PolicyConfig.object_anchor_point): the box between these quantiles of
-# the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
+# an object anchor at "top" or "bounds" (PolicyConfig.object_anchor_point): the box between these
+# quantiles of the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
 BOUNDS_QUANTILE = 0.02
 
 
@@ -148,10 +148,10 @@ class BiDPPolicy(DiffusionPolicy):
                 v0 = srt.gather(1, i0[:, None, None].expand(-1, 1, 3))[:, 0]
                 v1 = srt.gather(1, i1[:, None, None].expand(-1, 1, 3))[:, 0]
                 ends.append(v0 + frac * (v1 - v0))
-            mid = (ends[0] + ends[1]) / 2
+            middle = (ends[0] + ends[1]) / 2
             if top:
-                mid = torch.cat([mid[:, :2], ends[1][:, 2:]], dim=1)
-            rows.append(mid)
+                middle = torch.cat([middle[:, :2], ends[1][:, 2:]], dim=1)
+            rows.append(middle)
         mid = torch.stack(rows, dim=1)                                                             # (B, O, 3)
         mid = torch.where(count[..., None] > 0, mid, torch.zeros_like(mid))
         return self._out(code.frame, mid) + code.center[:, None, :]
