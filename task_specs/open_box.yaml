@@ -195,6 +195,16 @@ teaching:
       L: {ref: flap_box/flap_short_b, pos: [0.05, -0.144, 0.023], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
       R: {ref: flap_box/flap_short_a, pos: [0.05, -0.144, 0.023], approach: [0, 0, -1], jaw: [0, 1, 0], grip: closed}
 
+# The flick needs the closed fingers dipped beside the flap's free edge and pressed against it to a
+# few millimetres, and the keyposes read off the video are that much off: the injected motion passed
+# its replay with L's long-flap keyposes between 0 and +2 mm of a uniform shift along the flap's
+# inward axis (the teaching's own keyposes pass from -6 to +6), so every rollout sat at the edge of
+# failing and any error of the policy's failed. Centring moves each keypose, then each substep's, to
+# the middle of the offsets at which the replay passes: L's long flaps -2..+6, R's -8..+8, the short
+# flaps -8..+6 (~720 replays, 14 min; BENCHMARKS.md, twelfth session).
+injection:
+  centre_keyposes: {step_mm: 2, max_mm: 6, groups: [keyframe, substep]}
+
 evaluation:
   trials_per_combination: 5   # 5 per box: 5 x 4 = 20 trials (paper)
   seed: 0

@@ -47,7 +47,7 @@ STAGE_SECTIONS: dict[str, tuple[str, ...] | None] = {
     "hand_tracks": _DEMO_SECTIONS,
     "keyframes": _DEMO_SECTIONS + ("synchronous", "substeps", "keyframes"),
     # reads the keyframes' data plus the scene and the substeps it scores
-    "injected_motion": ("workcell", "objects", "synchronous", "substeps", "keyframes"),
+    "injected_motion": ("workcell", "objects", "synchronous", "substeps", "keyframes", "injection"),
     # not the placement grid: a partition key names its grid point, so appending a point adds
     # partitions and leaves the existing ones in sync (grid points are append-only)
     "rollouts": ("workcell", "objects", "synchronous", "substeps"),

@@ -19,6 +19,9 @@ reference of reference.py) and
    checks along every move, friction grasps) at the teaching placement, scoring every substep at
    its end keyframe CALVIN-style (world.predicates); an execution failure (collision, IK,
    trajectory) names its keyframe index, arm and reason, a failed substep its end keyframe;
+   where the task file asks for it (injection.centre_keyposes) and the motion passes as read, it
+   first moves each substep's keyposes to the middle of the offsets at which the replay still
+   passes (centring.py; the windows go into diagnostics["centring"]);
 6. writes injected_motion.json (InjectedMotion) and replay.mp4 into out_dir.
 
 A failed injection writes its report and raises ProliferationError naming the first problem
@@ -48,6 +51,7 @@ from ..world.render import SceneRenderer
 from ..world.robot import ARMS, mount_transform
 from ..world.scene import Scene, build_scene
 from . import ProliferationError, read_report
+from .centring import centre_keyposes
 
 SCHEMA = "yoto.injected_motion/1"
 REPORT_FILE = "injected_motion.json"
@@ -524,6 +528,26 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
     replay: dict = {}
     reports: dict[int, object] = {}
     video_name = None
+    centring: dict | None = None
+    centring_cfg = spec.injection.centre_keyposes
+    if not issues and centring_cfg is not None:
+        def failure(candidate: np.ndarray) -> str | None:
+            res, subs = execute_scored(task, scene, bimanual(candidate, keyframes, anchors, split),
+                                       scene.make_data(), executor=BimanualExecutor(scene, virtual_floor=True))
+            found = execution_issues(res, subs, spec.substeps)
+            if found:
+                return found[0].describe()[:200]
+            return None if all(x.passed for x in subs) else "not every substep was scored"
+
+        t_centre = time.perf_counter()
+        if failure(poses) is None:   # a motion that fails as read is reported as it is, not searched around
+            poses, windows, replays = centre_keyposes(poses, spec.substeps, split, anchors, frames, centring_cfg,
+                                                      failure)
+            centring = {"windows": [w.model_dump() for w in windows], "replays": replays + 1,
+                        "wall_s": round(time.perf_counter() - t_centre, 3)}
+        else:
+            centring = {"windows": [], "replays": 1, "wall_s": round(time.perf_counter() - t_centre, 3),
+                        "skipped": "the motion as read fails its replay"}
     if not issues:
         data = scene.make_data()
         recorder = VideoRecorder(scene) if video and out_dir is not None else None
@@ -575,7 +599,8 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
                      if isinstance(keyframes.diagnostics, dict) else "perception",
                      "camera_world_mismatch_m": round(mismatch, 6),
                      "calibration_consistent": mismatch <= CALIBRATION_MISMATCH_M,
-                     "raised_above_table": raised},
+                     "raised_above_table": raised,
+                     **({"centring": centring} if centring is not None else {})},
         timings={"wall_s": round(time.perf_counter() - t_start, 3)})
     if out_dir is not None:
         motion.save(out_dir)

@@ -12,7 +12,7 @@ from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 from pydantic import BaseModel, ValidationError
 
 from .errors import SpecError, SpecIssue
-from .models import TaskSpec
+from .models import Injection, TaskSpec
 from .semantics import semantic_problems, workcell_problems
 from .workcell import WorkcellSpec
 from .yaml_lines import PathKey, format_path, line_for, load_yaml_with_lines
@@ -146,6 +146,10 @@ def canonical_hash(payload: Any) -> str:
     return hashlib.sha256(blob).hexdigest()
 
 
+# sections added to the DSL after tasks were written, with their defaults (LoadedTask._spec_dump)
+_OPTIONAL_SECTIONS = {"injection": Injection().model_dump(mode="json")}
+
+
 @dataclass(frozen=True)
 class LoadedTask:
     spec: TaskSpec
@@ -169,12 +173,25 @@ class LoadedTask:
                 payload[section] = {name: getattr(p, part).model_dump(mode="json")
                                     for name, p in self.spec.placement.objects.items()}
             else:
-                payload[section] = self.spec.model_dump(mode="json").get(section)
+                dump = self._spec_dump()
+                if section in dump:
+                    payload[section] = dump[section]
+                elif section not in _OPTIONAL_SECTIONS:
+                    payload[section] = None
         return canonical_hash(payload)[:16]
+
+    def _spec_dump(self) -> dict:
+        """The spec as JSON, without the optional sections a file leaves at their defaults: adding
+        such a section to the DSL changes no existing task's hashes."""
+        dump = self.spec.model_dump(mode="json")
+        for section, default in _OPTIONAL_SECTIONS.items():
+            if dump.get(section) == default:
+                dump.pop(section)
+        return dump
 
     @property
     def spec_hash(self) -> str:
-        return canonical_hash({"task": self.spec.model_dump(mode="json"),
+        return canonical_hash({"task": self._spec_dump(),
                                "workcell": self.workcell.model_dump(mode="json")})[:16]
 
 

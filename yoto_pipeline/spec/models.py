@@ -320,6 +320,30 @@ class Training(Strict):
         return profiles
 
 
+class KeyposeCentring(Strict):
+    """Where the replay of the injected motion passes with a keypose group moved by a few mm, the
+    group is moved to the middle of that range (proliferate/centring.py)."""
+    step_mm: PositiveFloat = Field(2.0, description="offsets tried, in multiples of this")
+    max_mm: PositiveFloat = Field(8.0, description="largest offset tried either way along an axis")
+    substeps: list[Identifier] | None = Field(None, description="the substeps whose keyposes are centred "
+                                              "(default: every substep)")
+    groups: list[Literal["substep", "keyframe"]] = Field(
+        ["substep"], min_length=1,
+        description="passes, in order: move an arm's keyposes of a substep together, or each keypose on its "
+                    "own (finer: keyposes read off the video err independently; ~4x the replays)")
+
+    @model_validator(mode="after")
+    def _step_within_max(self) -> "KeyposeCentring":
+        if self.step_mm > self.max_mm:
+            raise ValueError(f"step_mm ({self.step_mm}) must not exceed max_mm ({self.max_mm})")
+        return self
+
+
+class Injection(Strict):
+    centre_keyposes: KeyposeCentring | None = Field(
+        None, description="centre each substep's keyposes in the offsets at which the replay passes")
+
+
 class Schedule(Strict):
     cron: str = Field(description="five-field cron expression for retraining")
     timezone: str = "UTC"
@@ -337,6 +361,7 @@ class TaskSpec(Strict):
     keyframes: KeyframeExpectation
     teaching: Teaching
     demonstration: RecordedDemonstration | None = None
+    injection: Injection = Field(default_factory=Injection)
     evaluation: Evaluation
     training: Training
     schedule: Schedule

@@ -203,6 +203,14 @@ def semantic_problems(spec: TaskSpec, spec_dir: Path | None = None) -> list[Prob
         out.append((("substeps", len(spec.substeps) - 1, "end_keyframe"),
                     f"the last substep must end at the last keyframe ({len(keyframes)})"))
 
+    centring = spec.injection.centre_keyposes
+    if centring is not None and centring.substeps is not None:
+        sub_names = [s.name for s in spec.substeps]
+        for j, name in enumerate(centring.substeps):
+            if name not in sub_names:
+                out.append((("injection", "centre_keyposes", "substeps", j),
+                            f"unknown substep {name!r}; expected one of {sub_names}"))
+
     if p := cron_problem(spec.schedule.cron):
         out.append((("schedule", "cron"), p))
 

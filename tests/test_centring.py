@@ -1,0 +1,157 @@
+"""Keypose centring (proliferate/centring.py): the search for the offsets a replay tolerates, the
+shift to their middle, the passes over groups, the task file's section and the injection's use."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from yoto_pipeline.proliferate.centring import centre_keyposes, keypose_groups
+from yoto_pipeline.proliferate.inject import inject
+from yoto_pipeline.proliferate.reference import reference_keyframes
+from yoto_pipeline.spec import SpecError, load_task
+from yoto_pipeline.spec.models import Injection, KeyposeCentring, Substep
+
+SPECS = Path(__file__).resolve().parents[1] / "task_specs"
+
+
+def _substeps(*ends: tuple[str, str, int]) -> list[Substep]:
+    return [Substep.model_validate({"name": n, "arm": a, "object": "box", "end_keyframe": e,
+                                    "success": {"type": "lifted", "object": "box", "min_height_m": 0.01}})
+            for n, a, e in ends]
+
+
+# keyframes 0-3; L executes 0, 1, 3 (its keyframe 1 in the world frame), R executes 2, 3
+SUBSTEPS = _substeps(("reach", "L", 2), ("push", "LR", 4))
+SPLIT = {"L": [0, 1, 3], "R": [2, 3]}
+ANCHORS = [{"L": "box/top", "R": "world"}, {"L": "world", "R": "world"},
+           {"L": "world", "R": "box/side"}, {"L": "box/top", "R": "box/side"}]
+YAW = np.radians(30.0)
+FRAMES = {"world": np.eye(4), "box/top": np.eye(4), "box/side": np.eye(4)}
+FRAMES["box/side"][:3, :3] = [[np.cos(YAW), -np.sin(YAW), 0], [np.sin(YAW), np.cos(YAW), 0], [0, 0, 1]]
+
+
+def _poses() -> np.ndarray:
+    poses = np.tile(np.eye(4), (4, 2, 1, 1))
+    poses[..., :3, 3] = np.arange(24).reshape(4, 2, 3) * 0.01
+    return poses
+
+
+def test_groups_are_an_arms_object_keyposes_of_a_substep():
+    assert keypose_groups(SUBSTEPS, SPLIT, ANCHORS) == [("reach", "L", [0]), ("push", "L", [3]),
+                                                        ("push", "R", [2, 3])]
+    assert keypose_groups(SUBSTEPS, SPLIT, ANCHORS, only=["push"], group="keyframe") == [
+        ("push", "L", [3]), ("push", "R", [2]), ("push", "R", [3])]
+
+
+def test_each_group_moves_to_the_middle_of_its_window_axis_by_axis():
+    base = _poses()
+    side = FRAMES["box/side"][:3, :3]
+
+    def offset_of_r(poses):  # R's keyposes of "push" in box/side coordinates, mm, relative to the start
+        return side.T @ (poses[3, 1, :3, 3] - base[3, 1, :3, 3]) * 1000
+
+    def failure(poses):
+        # L's keyframe 0 passes along box/top x from -2 to +6 mm; R's group along box/side y from -7 to +1 mm
+        lx = (poses[0, 0, 0, 3] - base[0, 0, 0, 3]) * 1000
+        if not -2.5 < lx < 6.5:
+            return "reach: L off the part"
+        ry = offset_of_r(poses)[1]
+        if not -7.5 < ry < 1.5:
+            return "push: R slips"
+        return None
+
+    config = KeyposeCentring(step_mm=2, max_mm=8)
+    poses, windows, replays = centre_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES, config, failure)
+    by = {(w.substep, w.arm, w.axis): w for w in windows}
+    assert len(windows) == 9
+    lx = by[("reach", "L", "x")]
+    assert (lx.low_mm, lx.high_mm, lx.limited, lx.shift_mm) == (-2, 6, True, 2)
+    assert lx.below == lx.above == "reach: L off the part"
+    assert by[("reach", "L", "y")].shift_mm == 0 and not by[("reach", "L", "y")].limited
+    ry = by[("push", "R", "y")]
+    # -6..0 found in steps of 2: the middle -3 is half-way between two tried offsets, tried, and taken
+    assert (ry.low_mm, ry.high_mm, ry.shift_mm, ry.above) == (-6, 0, -3, "push: R slips")
+    assert np.allclose((poses[0, 0, :3, 3] - base[0, 0, :3, 3]) * 1000, [2, 0, 0])
+    assert np.allclose(offset_of_r(poses), [0, -3, 0])
+    # R's keyframe 2 moves with its group; world-anchored keyposes and other arms do not move
+    assert np.allclose(side.T @ (poses[2, 1, :3, 3] - base[2, 1, :3, 3]) * 1000, [0, -3, 0])
+    assert np.allclose(poses[1], base[1]) and np.allclose(poses[3, 0], base[3, 0])
+    assert np.allclose(poses[..., :3, :3], base[..., :3, :3])
+    assert failure(poses) is None
+    # each axis tries at most 4 steps either way, plus a half-step middle
+    assert replays <= 9 * 8 + 9
+    # a second pass over single keyposes finds R's keyframes centred already
+    again, windows2, _ = centre_keyposes(poses, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
+                                         KeyposeCentring(step_mm=2, max_mm=8, groups=["keyframe"]), failure)
+    assert np.allclose(again, poses) or all(w.shift_mm == 0 for w in windows2 if w.arm == "R")
+
+
+def test_a_window_with_no_room_either_way_leaves_the_group():
+    base = _poses()
+    poses, windows, _ = centre_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
+                                        KeyposeCentring(step_mm=1, max_mm=3, substeps=["reach"]),
+                                        lambda p: None if np.allclose(p, base) else "moved")
+    assert np.allclose(poses, base)
+    assert [(w.low_mm, w.high_mm, w.shift_mm, w.limited) for w in windows] == [(0, 0, 0, True)] * 3
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    for name in ("workcell.yaml",):
+        (tmp_path / name).write_text((SPECS / name).read_text())
+    path = tmp_path / "task.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_the_task_file_section_is_checked(tmp_path):
+    text = (SPECS / "uncover_lid.yaml").read_text()
+    good = text.replace("\nevaluation:", "\ninjection:\n  centre_keyposes: {step_mm: 1, max_mm: 4, groups: "
+                                          "[keyframe, substep], substeps: [lift_lid]}\n\nevaluation:", 1)
+    spec = load_task(_write(tmp_path, good)).spec
+    assert spec.injection.centre_keyposes == KeyposeCentring(step_mm=1, max_mm=4, groups=["keyframe", "substep"],
+                                                             substeps=["lift_lid"])
+    assert load_task(SPECS / "uncover_lid.yaml").spec.injection.centre_keyposes is None
+    bad = good.replace("substeps: [lift_lid]", "substeps: [lift_the_lid]")
+    with pytest.raises(SpecError) as err:
+        load_task(_write(tmp_path, bad))
+    names = [s.name for s in spec.substeps]
+    assert [(i.path, i.message) for i in err.value.issues] == [
+        ("injection.centre_keyposes.substeps[0]", f"unknown substep 'lift_the_lid'; expected one of {names}")]
+    with pytest.raises(SpecError) as err:
+        load_task(_write(tmp_path, good.replace("step_mm: 1, max_mm: 4", "step_mm: 5, max_mm: 4")))
+    assert "step_mm (5.0) must not exceed max_mm (4.0)" in str(err.value)
+
+
+def test_injection_centres_the_keyposes_and_reports_the_windows(tmp_path):
+    lid = load_task(SPECS / "uncover_lid.yaml")
+    first = lid.spec.substeps[0].name
+    config = KeyposeCentring(step_mm=2, max_mm=2, substeps=[first])
+    task = dataclasses.replace(lid, spec=lid.spec.model_copy(update={"injection": Injection(centre_keyposes=config)}))
+    plain = inject(lid, reference_keyframes(lid), tmp_path / "plain", video=False)
+    centred = inject(task, reference_keyframes(task), tmp_path / "centred", video=False)
+    assert plain.passed and centred.passed, centred.summary()
+    report = centred.diagnostics["centring"]
+    windows = report["windows"]
+    groups = keypose_groups(lid.spec.substeps, plain.split, [{a: kp[a].anchor for a in kp} for kp in plain.keyposes],
+                            only=[first])
+    assert len(windows) == 3 * len(groups) > 0
+    assert report["replays"] >= 1 + 2 * len(windows)
+    for w in windows:
+        assert w["substep"] == first and w["low_mm"] <= w["shift_mm"] <= w["high_mm"]
+        assert -2 <= w["low_mm"] <= 0 <= w["high_mm"] <= 2
+    # every keypose moved by its group's shifts along its anchor frame's axes, and no other
+    anchors = {f: np.asarray(T) for f, T in plain.anchors.items()}
+    expected = {}
+    for w in windows:
+        for k in w["keyframes"]:
+            kp = plain.keyposes[k][w["arm"]]
+            axis = "xyz".index(w["axis"])
+            expected[(k, w["arm"])] = expected.get((k, w["arm"]), 0) + anchors[kp.anchor][:3, axis] * w["shift_mm"] / 1000
+    for k, (a, b) in enumerate(zip(plain.keyposes, centred.keyposes)):
+        for arm in ("L", "R"):
+            moved = np.asarray(b[arm].T_world)[:3, 3] - np.asarray(a[arm].T_world)[:3, 3]
+            assert np.allclose(moved, expected.get((k, arm), 0), atol=1e-9), (k, arm)
+    assert "centring" not in plain.diagnostics
