@@ -83,10 +83,11 @@ def test_each_group_moves_to_the_middle_of_its_window_axis_by_axis():
     assert failure(poses) is None
     # each axis tries at most 4 steps either way, plus a half-step middle
     assert replays <= 9 * 8 + 9
-    # a second pass over single keyposes finds R's keyframes centred already
+    # a second pass over single keyposes finds every keypose centred already
     again, windows2, _ = centre_keyposes(poses, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
                                          KeyposeCentring(step_mm=2, max_mm=8, groups=["keyframe"]), failure)
-    assert np.allclose(again, poses) or all(w.shift_mm == 0 for w in windows2 if w.arm == "R")
+    assert len(windows2) == 3 * 4 and all(w.shift_mm == 0 for w in windows2)
+    assert np.allclose(again, poses)
 
 
 def test_a_window_with_no_room_either_way_leaves_the_group():

@@ -6,12 +6,13 @@ it is from failing. Where a substep needs millimetres (open_box's fingertips dip
 beside a flap's free edge), the read motion can pass at a millimetre from its limit: every rollout
 built on it passes too, the policy learns it, and any error of the policy's own fails.
 
-centre_keyposes asks the replay how far each group of keyposes can move: per substep and arm the
-keyposes it executes in that substep and that move with an object (an object-anchored frame,
-inject.anchor_frames; in a "keyframe" pass, each such keypose on its own), shifted together along each axis of their anchor frame by multiples of
-step_mm, outward from zero either way until the replay fails or max_mm is reached. The group
-then moves to the middle of the passing range (rounded to a tried offset) before the next axis
-and the next group are tried; config.groups lists the passes, in order. This is what an operator does in the paper's three-minute
+centre_keyposes asks the replay how far each group of keyposes can move. A group is what one arm
+executes in one substep and moves with an object (an object-anchored frame, inject.anchor_frames),
+or in a "keyframe" pass each such keypose on its own; config.groups lists the passes, in order.
+Along each axis of its anchor frame the group is shifted by multiples of step_mm, outward from zero
+either way until the replay fails or max_mm is reached, and then moved to the middle of the passing
+range (a middle half-way between two tried offsets is tried as well, else rounded toward zero)
+before the next axis and the next group. This is what an operator does in the paper's three-minute
 verification on the real robot, nudging keyposes that barely work; here the replay of the whole
 sequence is the judge, so a shift that breaks a later substep is refused as well.
 """

@@ -20,8 +20,9 @@ reference of reference.py) and
    its end keyframe CALVIN-style (world.predicates); an execution failure (collision, IK,
    trajectory) names its keyframe index, arm and reason, a failed substep its end keyframe;
    where the task file asks for it (injection.centre_keyposes) and the motion passes as read, it
-   first moves each substep's keyposes to the middle of the offsets at which the replay still
-   passes (centring.py; the windows go into diagnostics["centring"]);
+   first moves each group of keyposes (one keypose, or an arm's keyposes of a substep) to the
+   middle of the offsets at which the replay still passes (centring.py; the windows go into
+   diagnostics["centring"]);
 6. writes injected_motion.json (InjectedMotion) and replay.mp4 into out_dir.
 
 A failed injection writes its report and raises ProliferationError naming the first problem
