@@ -24,6 +24,13 @@ def _md_escape(value: Any) -> str:
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
+def centring_rows(centring: dict) -> list[dict[str, Any]]:
+    """The injection's keypose centring windows (diagnostics["centring"]) as table rows."""
+    return [{"substep": w["substep"], "arm": w["arm"], "keyframes": ", ".join(str(k + 1) for k in w["keyframes"]),
+             "frame": w["frame"], "axis": w["axis"], "passes from mm": w["low_mm"], "to mm": w["high_mm"],
+             "shift mm": w["shift_mm"]} for w in centring.get("windows", [])]
+
+
 def md_table(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return "_(none)_"

@@ -156,3 +156,10 @@ def test_injection_centres_the_keyposes_and_reports_the_windows(tmp_path):
             moved = np.asarray(b[arm].T_world)[:3, 3] - np.asarray(a[arm].T_world)[:3, 3]
             assert np.allclose(moved, expected.get((k, arm), 0), atol=1e-9), (k, arm)
     assert "centring" not in plain.diagnostics
+    # the Dagster asset shows the windows as a table, keyframes 1-based as in the task file
+    from assets_defs.metadata import centring_rows
+    rows = centring_rows(report)
+    assert len(rows) == len(windows)
+    assert rows[0]["keyframes"] == ", ".join(str(k + 1) for k in windows[0]["keyframes"])
+    assert (rows[0]["passes from mm"], rows[0]["to mm"], rows[0]["shift mm"]) == (
+        windows[0]["low_mm"], windows[0]["high_mm"], windows[0]["shift_mm"])
