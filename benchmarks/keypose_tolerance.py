@@ -24,13 +24,11 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-
 from yoto_pipeline.evaluate.protocol import plan_trials  # noqa: E402
 from yoto_pipeline.motion.executor import BimanualExecutor  # noqa: E402
-from yoto_pipeline.motion.keyposes import ArmTarget, BimanualKeyframe, scene_frames  # noqa: E402
+from yoto_pipeline.motion.keyposes import scene_frames  # noqa: E402
 from yoto_pipeline.proliferate.centring import keypose_groups  # noqa: E402
-from yoto_pipeline.proliferate.inject import InjectedMotion, anchor_object, execute_scored  # noqa: E402
+from yoto_pipeline.proliferate.inject import InjectedMotion, execute_scored  # noqa: E402
 from yoto_pipeline.proliferate.rollout import edit_keyposes, frame_edits  # noqa: E402
 from yoto_pipeline.spec import load_task  # noqa: E402
 from yoto_pipeline.world.robot import ARMS  # noqa: E402
@@ -52,17 +50,10 @@ def run_shifted(task, motion: InjectedMotion, trial, arm: str, keyframes: set[in
     data = scene.make_data()
     frames = scene_frames(scene, data)
     poses = edit_keyposes(motion, frame_edits(motion, frames))
-    direction = frames[frame][:3, axis]
-    sequence = []
-    for k, kp in enumerate(motion.keyposes):
-        targets = {}
-        for i, a in enumerate(ARMS):
-            if kp[a].executed:
-                T = poses[k, i].copy()
-                if a == arm and k in keyframes:
-                    T[:3, 3] += direction * offset_mm / 1000.0
-                targets[a] = ArmTarget(T, kp[a].grip, anchor_object(kp[a].anchor), kp[a].anchor)
-        sequence.append(BimanualKeyframe(k, targets))
+    i = ARMS.index(arm)
+    for k in keyframes:
+        poses[k, i, :3, 3] += frames[frame][:3, axis] * offset_mm / 1000.0
+    sequence = motion.bimanual_keyframes(poses)
     _, subs = execute_scored(task, scene, sequence, data, executor=BimanualExecutor(scene, virtual_floor=True))
     first = next((i for i, s in enumerate(subs) if not s.passed), None)
     return "ok" if first is None else f"x{first}"

@@ -165,6 +165,7 @@ class LoadedTask:
         """Hash of exactly the named spec sections ('workcell' names the workcell file; 'placement.teach'
         and 'placement.valid_area' the teaching poses and the valid areas alone, without the grid)."""
         payload = {}
+        dump = self._spec_dump()
         for section in sections:
             if section == "workcell":
                 payload[section] = self.workcell.model_dump(mode="json")
@@ -172,12 +173,10 @@ class LoadedTask:
                 part = section.split(".", 1)[1]
                 payload[section] = {name: getattr(p, part).model_dump(mode="json")
                                     for name, p in self.spec.placement.objects.items()}
-            else:
-                dump = self._spec_dump()
-                if section in dump:
-                    payload[section] = dump[section]
-                elif section not in _OPTIONAL_SECTIONS:
-                    payload[section] = None
+            elif section in dump:
+                payload[section] = dump[section]
+            elif section not in _OPTIONAL_SECTIONS:
+                payload[section] = None
         return canonical_hash(payload)[:16]
 
     def _spec_dump(self) -> dict:
