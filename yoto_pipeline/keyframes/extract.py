@@ -85,6 +85,12 @@ class ExtractionConfig:
     arrival_observed_fraction: float = 0.5  # on the movers observed on this fraction of the frames around
                                             # the arrival crossing (all of them where none is)
     arrival_agreement_s: float = 0.25  # and kept where the movers' own fits end within this of each other
+    # a hand's rotation times the fit only where it turns at least this much over the fitted frames: the
+    # glove fit's rotation swings by a few degrees as markers hide and reappear (flip_basket's left hand
+    # turns 3.3 deg at the end of its set-down, which is a pure translation, and that swing put the
+    # arrival 3 frames late); a smaller turn is no move of the hand, and its position times it.
+    # Keyframe recall on the seven synthetic demonstrations is the same for any value from 6 to 30 deg.
+    arrival_min_turn_deg: float = 10.0
     # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
     # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
     # the hand moving (the fitted centre shifts by 5-20 mm as the fingers open), and the arrival fit
@@ -460,7 +466,7 @@ def refine_arrival(movers: list[HandMotion], motion: Motion, lo: int, hi: int, f
     seen = [m for m in movers if len(around) and m.observed[around].mean() >= cfg.arrival_observed_fraction]
     tracks, mover_columns = [], []
     for m in seen or movers:
-        own = _move_tracks([m], t, motion.start)
+        own = _move_tracks([m], t, motion.start, np.radians(cfg.arrival_min_turn_deg))
         mover_columns.append(list(range(len(tracks), len(tracks) + len(own))))
         tracks += own
     if not tracks:
@@ -528,10 +534,12 @@ def opening_onset(movers: list[HandMotion], activity: np.ndarray, motion: Motion
     return min(onsets) if onsets else None
 
 
-def _move_tracks(movers: list[HandMotion], t: np.ndarray, ref: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def _move_tracks(movers: list[HandMotion], t: np.ndarray, ref: int,
+                 min_turn_rad: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per mover over frames t: (frames kept, values in units of its jitter) of its position (on
     the observed frames), then of its rotation relative to frame ref (on the frames observed by
-    three or more markers), where six frames or more are kept."""
+    three or more markers), where six frames or more are kept; the rotation only where it turns by
+    min_turn_rad or more between the first and the last three kept frames."""
     tracks = []
     for m in movers:
         keep = m.observed[t]
@@ -540,7 +548,10 @@ def _move_tracks(movers: list[HandMotion], t: np.ndarray, ref: int) -> list[tupl
         tracks.append((keep, m.med_position[t] / m.noise_m))
         turn = m.oriented[t] if m.oriented is not None else keep
         if turn.sum() >= 6:
-            tracks.append((turn, _rotvec_from(m.med_quat[ref], m.med_quat[t]) / m.noise_rad))
+            rotvec = _rotvec_from(m.med_quat[ref], m.med_quat[t])
+            kept = rotvec[turn]
+            if np.linalg.norm(kept[-3:].mean(axis=0) - kept[:3].mean(axis=0)) >= min_turn_rad:
+                tracks.append((turn, rotvec / m.noise_rad))
     return tracks
 
 
