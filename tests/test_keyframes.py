@@ -369,8 +369,31 @@ def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     assert not movers[1].observed[seg[0].end - 6:seg[0].end + 6].any()
     fitted = refine_arrivals(seg, movers, n, fps, cfg)
     assert abs(fitted[0].end + lo - truth) <= 1, fitted
-    every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_observed_fraction=0.0))
+    # the hidden hand's rotation swings too: it times the arrival only without the minimum turn
+    every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_observed_fraction=0.0, arrival_min_turn_deg=0.0))
     assert every[0].end + lo - truth >= 3, every
+
+
+def test_a_tracker_swing_of_the_rotation_does_not_time_a_translation():
+    """flip_basket's tracks around its keyframe 9 (frames 236-300 of the synthetic demonstration,
+    recorded from the tracker; the truth's arrival is frame 268): both hands set the turned-over
+    basket down 19 mm without turning it. As the hands come to rest the left hand's fitted rotation
+    swings by 3.3 deg (markers hiding and reappearing), ten times its jitter. A turn that small is
+    no move of the hand, so only the positions time the arrival; fitted to the swing as well, the
+    arrival comes 2 frames late here (3 in the whole video, whose jitter estimates differ)."""
+    from dataclasses import replace as _replace
+
+    from yoto_pipeline.keyframes.extract import ExtractionConfig, motion_segments, refine_arrivals
+    fps, lo, truth = 20.0, 236, 268
+    cfg = ExtractionConfig()
+    movers, joint = _recorded_movers("flip_basket_setdown_tracks.npz", fps, cfg)
+    n = len(movers[0].valid)
+    seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
+    assert len(seg) == 1, seg
+    fitted = refine_arrivals(seg, movers, n, fps, cfg)
+    assert abs(fitted[0].end + lo - truth) <= 1, fitted
+    every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_min_turn_deg=0.0))
+    assert every[0].end + lo - truth >= 2, every
 
 
 def test_a_move_the_hands_time_differently_keeps_its_crossing():
