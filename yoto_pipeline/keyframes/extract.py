@@ -89,7 +89,8 @@ class ExtractionConfig:
     # glove fit's rotation swings by a few degrees as markers hide and reappear (flip_basket's left hand
     # turns 3.3 deg at the end of its set-down, which is a pure translation, and that swing put the
     # arrival 3 frames late); a smaller turn is no move of the hand, and its position times it.
-    # Keyframe recall on the seven synthetic demonstrations is the same for any value from 6 to 30 deg.
+    # Keyframe recall on the seven synthetic demonstrations: 85/85 for any value from 6 to 30 deg, 84/85 at 5
+    # and below.
     arrival_min_turn_deg: float = 10.0
     # the fingers open (the fitted reach grows) at least this fast and this far: where that sets in as
     # a move comes to rest (a release), the frames from there on show the hand's shape changing, not
