@@ -223,7 +223,7 @@ def test_object_anchored_positions_are_measured_from_their_objects_points(store)
     box in the policy's frame (2nd to 98th percentile, as numpy's), a step of an arm still at home
     (anchor -1) or of an object with no point in the cloud from the cloud's centroid."""
     model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "top" and model.needs_labels
+    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "auto" and model.needs_labels
     model.config = cfg.model_copy(update={"object_anchor_point": "bounds"})
     assert set(model.step_anchor.flatten().tolist()) == {0, 1}  # toy_async: L the cabinet, R the item
     anchors = model.step_anchor.clone()
@@ -270,7 +270,8 @@ def test_top_anchors_sit_on_the_objects_top(store):
     the frame's up axis (its third), the box's top (98th percentile), where a camera above the table
     sees every placement of an object. Needs a frame with an up axis."""
     model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.object_anchor_point == "top"   # BiDP's default
+    cfg = cfg.model_copy(update={"object_anchor_point": "top"})
+    model.config = cfg
     pts, lab = data["points"][:2], data["labels"][:2]
     code = _code(pts, seed=4)
     centres = model._centres(pts, lab, code)
@@ -292,15 +293,14 @@ def test_top_anchors_sit_on_the_objects_top(store):
 
 
 def test_auto_anchor_heights_follow_what_each_step_is_tied_to(store):
-    """object_anchor_point "auto": per step, the height of its object's box (top,
+    """object_anchor_point "auto" (BiDP's default): per step, the height of its object's box (top,
     middle or bottom along the frame's up axis) from which that step's positions vary least over the
     training set. Items of different heights (the toy item's points stretched up from its base by
     0.6-1.4x per sample): a step held at a fixed height over the item's base is measured from the
     box's bottom, one at a fixed depth under its top from the top, and steps of no object keep the
     first. The choice is a buffer, so it travels with the weights."""
     model, cfg, layout, data = _policy(store, "bidp")
-    cfg = cfg.model_copy(update={"object_anchor_point": "auto"})
-    model.config = cfg
+    assert cfg.object_anchor_point == "auto"
     pts, st, lab = data["points"].clone(), data["state"], data["labels"]
     feats = torch.from_numpy(actions_to_features(data["action"].numpy())).clone()
     rng = np.random.default_rng(0)

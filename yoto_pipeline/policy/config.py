@@ -87,17 +87,17 @@ class PolicyConfig(Strict):
     # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
     action_anchor: Literal["cloud", "object"] = "cloud"
     # which point of the object an object anchor is: the middle of its points' box (2nd to 98th
-    # percentile along the policy frame's axes) across and, in height, "top" (the default: 98th
-    # percentile along up) or "bounds" (the middle) for every step, or "auto": per predicted step the
-    # box's top, middle or bottom, whichever that step's positions vary clearly least from over the
-    # training set (BiDP's modeling); "centroid", the points' mean (checkpoints from before the field). Stereo keeps edges and shading, so what a view shows of a
+    # percentile along the policy frame's axes) across and, in height, "auto" (the default): per
+    # predicted step the box's top, middle or bottom, whichever that step's positions vary least from
+    # over the training set (BiDP's modeling); "top" (98th percentile along up) or "bounds" (the
+    # middle) for every step; "centroid", the points' mean (checkpoints from before the field). Stereo keeps edges and shading, so what a view shows of a
     # plain object swings with its placement: over pull_drawer's cpu rollouts and trials the drawer's
     # centroid moved 8 cm along the cabinet's depth (-11 to 77 mm from its body origin), the box's
     # middle 7 mm (14 to 21 mm). A camera above the table sees an object's top edges from every
     # placement, its lower part not always: the white cabinet's light sides match poorly, and over
     # the paper-count trials the box's middle in height moved 70-100 mm (std 11), its top 2 mm. Needs
     # a frame whose third axis is up (workcell, object, gravity) for "top" and "auto"
-    object_anchor_point: Literal["top", "bounds", "centroid", "auto"] = "top"
+    object_anchor_point: Literal["auto", "top", "bounds", "centroid"] = "auto"
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()

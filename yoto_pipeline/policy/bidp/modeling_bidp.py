@@ -14,15 +14,14 @@ rotations Q R).
 Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
 from a point of the object it moves with (the store's action_anchor; the cloud centroid where it
 moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is the middle of the object's
-points' box across the frame's horizontal axes and the box's top along its up axis
-(object_anchor_point "top", the default); "bounds", the box's middle in height too; "auto", per
-predicted step the box's top, middle or bottom, whichever the step's positions vary clearly least
-from over the training set (a grasp of an object whose frame sits at its base, at a fixed height
-over the table, varies by the instances' heights when measured from their tops -- 10 mm std for
-pull_drawer's item, 13 mm for pour_water's and unscrew_bottle's bottles -- and by under 1 mm from
-their bottoms, while pull_drawer's stabilising grasps of the drawer vary least from its top); or the
-points' centroid, which a partial stereo view of a plain object moves by centimetres with its
-placement. It is as
+points' box across the frame's horizontal axes and, along its up axis, the box's top, middle or
+bottom: per predicted step the one from which that step's positions vary least over the training
+set (object_anchor_point "auto", the default: a grasp of an object whose frame sits at its base, at
+a fixed height over the table, varies by the instances' heights measured from their tops -- 10 mm
+std for pull_drawer's item, 13 mm for pour_water's and unscrew_bottle's bottles -- and by under 1 mm
+from their bottoms, while pull_drawer's stabilising grasps of the drawer vary least from its top);
+"top" or "bounds" (the middle) for every step; or the points' centroid, which a partial stereo view
+of a plain object moves by centimetres with its placement. It is as
 equivariant as c, so nothing above changes; what changes is what the network must learn. On
 pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
 over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
@@ -126,8 +125,8 @@ class BiDPPolicy(DiffusionPolicy):
     def _centres(self, points: torch.Tensor, labels: torch.Tensor | None, code: EquivariantCode) -> torch.Tensor:
         """(B, S, G, 3) the point each predicted position is measured from: its anchor object's
         anchor point (config object_anchor_point: the middle of the points' box along the frame's axes,
-        with its top in height for "top", the step's own height (anchor_height) for "auto", or their
-        centroid), or the cloud centroid (anchor -1, no labels, or an object with no point)."""
+        with its top in height for "top", or their centroid), or the cloud centroid (anchor -1, no
+        labels, or an object with no point)."""
         center = code.center
         B = points.shape[0]
         S, G = self.step_anchor.shape
@@ -138,26 +137,23 @@ class BiDPPolicy(DiffusionPolicy):
         member = labels[..., None] == torch.arange(n_obj, device=labels.device)                  # (B, N, O)
         count = member.sum(dim=1)                                                                  # (B, O)
         idx = (self.step_anchor + 1).reshape(-1)
-        if self.config.object_anchor_point == "auto":
+        if self.config.object_anchor_point in ("bounds", "top", "auto"):
             box = self._box_anchors(points, member, count, code)                                  # (B, O, H, 3)
-            box = self._out(code.frame, box) + center[:, None, None, :]
             box = torch.where(count[:, :, None, None] > 0, box, center[:, None, None, :])
             box = torch.cat([center[:, None, None, :].expand(B, 1, len(ANCHOR_HEIGHTS), 3), box], dim=1)
-            return box[:, idx, self.anchor_height.reshape(-1)].reshape(B, S, G, 3)
-        if self.config.object_anchor_point in ("bounds", "top"):
-            box = self._box_anchors(points, member, count, code)
-            obj_c = self._out(code.frame, box[:, :, self._fixed_anchor_height()]) + center[:, None, :]
-        else:
-            onehot = member.to(points.dtype)
-            obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
+            heights = (self.anchor_height if self.config.object_anchor_point == "auto"
+                       else torch.full_like(self.anchor_height, self._fixed_anchor_height()))
+            return box[:, idx, heights.reshape(-1)].reshape(B, S, G, 3)
+        onehot = member.to(points.dtype)
+        obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
         obj_c = torch.where(count[..., None] > 0, obj_c, center[:, None, :])
         obj_c = torch.cat([center[:, None, :], obj_c], dim=1)                                     # index 0 = cloud
         return obj_c[:, idx].reshape(B, S, G, 3)
 
     def _box_anchors(self, points: torch.Tensor, member: torch.Tensor, count: torch.Tensor,
                      code: EquivariantCode) -> torch.Tensor:
-        """(B, O, H, 3) per object and ANCHOR_HEIGHTS entry, in frame coordinates about the cloud's
-        centre (zero for an object with no point), the point of its points' box an anchor can be: the box's middle across (halfway between the BOUNDS_QUANTILE and
+        """(B, O, H, 3) per object and ANCHOR_HEIGHTS entry the point of its points' box in the frame
+        an anchor can be: the box's middle across (halfway between the BOUNDS_QUANTILE and
         1 - BOUNDS_QUANTILE quantiles, linear as numpy's percentile, of the two horizontal frame
         coordinates) at the box's top, middle or bottom along the frame's third coordinate (up, in the
         frames that have one). Measured in the equivariant frame, so it moves with the cloud as the
@@ -184,7 +180,8 @@ class BiDPPolicy(DiffusionPolicy):
             heights = {"top": ends[1][:, 2:], "middle": middle[:, 2:], "bottom": ends[0][:, 2:]}
             rows.append(torch.stack([torch.cat([middle[:, :2], heights[h]], dim=1) for h in ANCHOR_HEIGHTS], dim=1))
         box = torch.stack(rows, dim=1)                                                             # (B, O, H, 3)
-        return torch.where(count[..., None, None] > 0, box, torch.zeros_like(box))
+        box = torch.where(count[..., None, None] > 0, box, torch.zeros_like(box))
+        return self._out(code.frame, box) + code.center[:, None, None, :]
 
     # ------------------------------------------------------------------ frames
     @staticmethod
