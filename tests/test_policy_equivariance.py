@@ -13,7 +13,6 @@ from scipy.spatial.transform import Rotation
 from dataset_fixtures import small_config, toy_async, write_store
 from yoto_pipeline.dataset.reader import PolicyDataset, open_store
 from yoto_pipeline.policy.actions import actions_to_features
-from yoto_pipeline.policy.bidp.modeling_bidp import ANCHOR_HEIGHTS
 from yoto_pipeline.policy.blocks.pointnet import EquivariantCode, SIM3Encoder, object_frame, workcell_frame
 from yoto_pipeline.policy.config import PolicyConfig
 from yoto_pipeline.policy.factory import make_policy, method_config
@@ -223,7 +222,7 @@ def test_object_anchored_positions_are_measured_from_their_objects_points(store)
     box in the policy's frame (2nd to 98th percentile, as numpy's), a step of an arm still at home
     (anchor -1) or of an object with no point in the cloud from the cloud's centroid."""
     model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "auto" and model.needs_labels
+    assert cfg.action_anchor == "object" and cfg.object_anchor_point == "top" and model.needs_labels
     model.config = cfg.model_copy(update={"object_anchor_point": "bounds"})
     assert set(model.step_anchor.flatten().tolist()) == {0, 1}  # toy_async: L the cabinet, R the item
     anchors = model.step_anchor.clone()
@@ -270,8 +269,7 @@ def test_top_anchors_sit_on_the_objects_top(store):
     the frame's up axis (its third), the box's top (98th percentile), where a camera above the table
     sees every placement of an object. Needs a frame with an up axis."""
     model, cfg, layout, data = _policy(store, "bidp")
-    cfg = cfg.model_copy(update={"object_anchor_point": "top"})
-    model.config = cfg
+    assert cfg.object_anchor_point == "top"   # BiDP's default
     pts, lab = data["points"][:2], data["labels"][:2]
     code = _code(pts, seed=4)
     centres = model._centres(pts, lab, code)
@@ -282,49 +280,9 @@ def test_top_anchors_sit_on_the_objects_top(store):
         lo, hi = np.percentile(local, 2, 0), np.percentile(local, 98, 0)
         want = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
         torch.testing.assert_close(centres[b, s, g], torch.as_tensor(R @ want + c, dtype=pts.dtype))
-    for point in ("top", "auto"):
-        with pytest.raises(ValueError, match="third axis is up"):
-            PolicyConfig.model_validate({**cfg.to_json_dict(), "object_anchor_point": point,
-                                         "encoder": {**cfg.encoder.model_dump(), "frame": "learned"}})
+    with pytest.raises(ValueError, match="third axis is up"):
+        PolicyConfig.model_validate({**cfg.to_json_dict(), "encoder": {**cfg.encoder.model_dump(), "frame": "learned"}})
     # only object anchors read it: a cloud-anchored policy's weights (its digest) do not depend on it
     cloud = cfg.model_copy(update={"action_anchor": "cloud"})
     assert cloud.digest() == cloud.model_copy(update={"object_anchor_point": "bounds"}).digest()
     assert cfg.digest() != cfg.model_copy(update={"object_anchor_point": "bounds"}).digest()
-
-
-def test_auto_anchor_heights_follow_what_each_step_is_tied_to(store):
-    """object_anchor_point "auto" (BiDP's default): per step, the height of its object's box (top,
-    middle or bottom along the frame's up axis) from which that step's positions vary least over the
-    training set. Items of different heights (the toy item's points stretched up from its base by
-    0.6-1.4x per sample): a step held at a fixed height over the item's base is measured from the
-    box's bottom, one at a fixed depth under its top from the top, and steps of no object keep the
-    first. The choice is a buffer, so it travels with the weights."""
-    model, cfg, layout, data = _policy(store, "bidp")
-    assert cfg.object_anchor_point == "auto"
-    pts, st, lab = data["points"].clone(), data["state"], data["labels"]
-    feats = torch.from_numpy(actions_to_features(data["action"].numpy())).clone()
-    rng = np.random.default_rng(0)
-    on_item = [tuple(int(v) for v in ix) for ix in torch.nonzero(model.step_anchor == 1)]
-    assert len(on_item) >= 2
-    (s1, g1), (s2, g2) = on_item[:2]
-    for b in range(len(pts)):
-        item = lab[b] == 1
-        z = pts[b, item, 2]
-        base = float(z.min())
-        pts[b, item, 2] = base + (z - base) * float(rng.uniform(0.6, 1.4))
-        top = float(np.percentile(pts[b, item, 2].numpy(), 98))
-        feats[b, s1, g1, 2] = base + 0.03
-        feats[b, s2, g2, 2] = top - 0.01
-    model.fit_normalizer(pts, st, feats, lab)
-    heights = model.anchor_height
-    assert ANCHOR_HEIGHTS[int(heights[s1, g1])] == "bottom"
-    assert ANCHOR_HEIGHTS[int(heights[s2, g2])] == "top"
-    assert (heights[model.step_anchor < 0] == 0).all()
-    centres = model._centres(pts[:2], lab[:2], _code(pts[:2]))
-    fixed_top = model.config.model_copy(update={"object_anchor_point": "top"})
-    reloaded = make_policy(cfg, layout)
-    reloaded.load_state_dict(model.state_dict())
-    torch.testing.assert_close(reloaded.anchor_height, heights)
-    torch.testing.assert_close(reloaded._centres(pts[:2], lab[:2], _code(pts[:2])), centres)
-    model.config = fixed_top    # a fixed height ignores the buffer
-    assert not torch.allclose(model._centres(pts[:2], lab[:2], _code(pts[:2]))[:, s1, g1], centres[:, s1, g1])

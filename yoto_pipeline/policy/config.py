@@ -86,18 +86,17 @@ class PolicyConfig(Strict):
     # cloud (the paper's canonicalization); "object", the centroid of the points of the object the
     # action moves with (attrs['action_anchor'] of the store; needs the object cloud's labels)
     action_anchor: Literal["cloud", "object"] = "cloud"
-    # which point of the object an object anchor is: the middle of its points' box (2nd to 98th
-    # percentile along the policy frame's axes) across and, in height, "auto" (the default): per
-    # predicted step the box's top, middle or bottom, whichever that step's positions vary least from
-    # over the training set (BiDP's modeling); "top" (98th percentile along up) or "bounds" (the
-    # middle) for every step; "centroid", the points' mean (checkpoints from before the field). Stereo keeps edges and shading, so what a view shows of a
+    # which point of the object an object anchor is: "top" (the default), the middle of its points'
+    # box (2nd to 98th percentile along the policy frame's axes) across and the box's top (98th
+    # percentile along up) in height; "bounds", the box's middle in height too; "centroid", their mean
+    # (checkpoints from before the field). Stereo keeps edges and shading, so what a view shows of a
     # plain object swings with its placement: over pull_drawer's cpu rollouts and trials the drawer's
     # centroid moved 8 cm along the cabinet's depth (-11 to 77 mm from its body origin), the box's
     # middle 7 mm (14 to 21 mm). A camera above the table sees an object's top edges from every
     # placement, its lower part not always: the white cabinet's light sides match poorly, and over
     # the paper-count trials the box's middle in height moved 70-100 mm (std 11), its top 2 mm. Needs
-    # a frame whose third axis is up (workcell, object, gravity) for "top" and "auto"
-    object_anchor_point: Literal["auto", "top", "bounds", "centroid"] = "auto"
+    # a frame whose third axis is up (workcell, object, gravity) for "top"
+    object_anchor_point: Literal["top", "bounds", "centroid"] = "top"
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -117,10 +116,10 @@ class PolicyConfig(Strict):
         if self.action_anchor == "object" and (self.observation != "object" or self.family == "dp3"):
             raise ValueError("action_anchor 'object' needs the labelled object cloud (observation 'object') "
                              "and an equivariant policy (family bidp or equibot)")
-        if (self.action_anchor == "object" and self.object_anchor_point in ("top", "auto")
+        if (self.action_anchor == "object" and self.object_anchor_point == "top"
                 and self.encoder.frame not in ("workcell", "object", "gravity")):
-            raise ValueError(f"object_anchor_point {self.object_anchor_point!r} needs a frame whose third axis is up "
-                             f"(workcell, object or gravity), got encoder.frame {self.encoder.frame!r}")
+            raise ValueError(f"object_anchor_point 'top' needs a frame whose third axis is up (workcell, object "
+                             f"or gravity), got encoder.frame {self.encoder.frame!r}")
         equivariant = self.family in ("bidp", "equibot")
         if equivariant != (self.encoder.kind == "sim3_vn"):
             raise ValueError(f"family {self.family!r} needs encoder kind "

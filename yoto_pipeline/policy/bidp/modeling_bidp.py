@@ -14,14 +14,9 @@ rotations Q R).
 Object anchors (config action_anchor "object", BiDP's default): an action's position is measured
 from a point of the object it moves with (the store's action_anchor; the cloud centroid where it
 moves with none) instead of the cloud's centroid: (p - c_o) / s. c_o is the middle of the object's
-points' box across the frame's horizontal axes and, along its up axis, the box's top, middle or
-bottom: per predicted step the one from which that step's positions vary least over the training
-set (object_anchor_point "auto", the default: a grasp of an object whose frame sits at its base, at
-a fixed height over the table, varies by the instances' heights measured from their tops -- 10 mm
-std for pull_drawer's item, 13 mm for pour_water's and unscrew_bottle's bottles -- and by under 1 mm
-from their bottoms, while pull_drawer's stabilising grasps of the drawer vary least from its top);
-"top" or "bounds" (the middle) for every step; or the points' centroid, which a partial stereo view
-of a plain object moves by centimetres with its placement. It is as
+points' box across the frame's horizontal axes and the box's top along its up axis
+(object_anchor_point "top"; "bounds", the box's middle in height too; or the points' centroid,
+which a partial stereo view of a plain object moves by centimetres with its placement). It is as
 equivariant as c, so nothing above changes; what changes is what the network must learn. On
 pull_drawer's cpu dataset, the pick of the item seen from the cloud centroid moves by 24 mm (std
 over episodes) and from the item's centroid by 9 mm: the drawer and the item are placed
@@ -57,17 +52,9 @@ SPREAD = 3.0
 # relative to the objects is not blown up into noise
 MIN_SIGMA = 5e-3
 FIT_CHUNK = 256
-# an object anchor at "top", "bounds" or "auto" (PolicyConfig.object_anchor_point): the box between
-# these quantiles of the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
+# an object anchor at "top" or "bounds" (PolicyConfig.object_anchor_point): the box between these
+# quantiles of the object's points, as ObservedObject.bounds (a stray stereo point does not move it)
 BOUNDS_QUANTILE = 0.02
-# the heights of the box an object anchor can take (index = the anchor_height buffer's value)
-ANCHOR_HEIGHTS = ("top", "middle", "bottom")
-# "auto" leaves a step at the box's top unless another height cuts its spread to this fraction or less:
-# the top is what a camera above the table sees of an object from every placement (a light cabinet's
-# lower sides come and go with its yaw), so a near tie goes to it. On the five paper tasks' cpu datasets
-# the other heights' spreads are 0.02-0.49 of the top's where they win and 0.91 where they nearly tie
-# (pull_drawer's right-arm pulls, its middle 4.9 mm against its top's 5.4).
-AUTO_ANCHOR_GAIN = 0.75
 
 
 class BiDPPolicy(DiffusionPolicy):
@@ -92,13 +79,6 @@ class BiDPPolicy(DiffusionPolicy):
         # per predicted step and group, the object index its position is measured from (-1 the cloud
         # centroid); set from the store before the normalizer fit (set_anchors), saved with the weights
         self.register_buffer("step_anchor", torch.full((S, G), -1, dtype=torch.long))
-        # per predicted step and group, the height of its object's box it is measured from
-        # (ANCHOR_HEIGHTS), chosen by the normalizer fit; read only for "auto" (the others fix it)
-        self.register_buffer("anchor_height", torch.full((S, G), self._fixed_anchor_height(), dtype=torch.long))
-
-    def _fixed_anchor_height(self) -> int:
-        return ANCHOR_HEIGHTS.index("top") if self.config.object_anchor_point in ("top", "auto") else \
-            ANCHOR_HEIGHTS.index("middle")
 
     @property
     def needs_labels(self) -> bool:
@@ -109,10 +89,6 @@ class BiDPPolicy(DiffusionPolicy):
         key = prefix + "step_anchor"
         if key not in state_dict and self.config.action_anchor == "cloud":
             state_dict[key] = self.step_anchor.clone()
-        # checkpoints from before per-step anchor heights: every step at the config's height
-        key = prefix + "anchor_height"
-        if key not in state_dict and self.config.object_anchor_point != "auto":
-            state_dict[key] = self.anchor_height.clone()
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def set_anchors(self, step_anchor) -> None:
@@ -136,28 +112,24 @@ class BiDPPolicy(DiffusionPolicy):
         n_obj = int(self.step_anchor.max()) + 1
         member = labels[..., None] == torch.arange(n_obj, device=labels.device)                  # (B, N, O)
         count = member.sum(dim=1)                                                                  # (B, O)
-        idx = (self.step_anchor + 1).reshape(-1)
-        if self.config.object_anchor_point in ("bounds", "top", "auto"):
-            box = self._box_anchors(points, member, count, code)                                  # (B, O, H, 3)
-            box = torch.where(count[:, :, None, None] > 0, box, center[:, None, None, :])
-            box = torch.cat([center[:, None, None, :].expand(B, 1, len(ANCHOR_HEIGHTS), 3), box], dim=1)
-            heights = (self.anchor_height if self.config.object_anchor_point == "auto"
-                       else torch.full_like(self.anchor_height, self._fixed_anchor_height()))
-            return box[:, idx, heights.reshape(-1)].reshape(B, S, G, 3)
-        onehot = member.to(points.dtype)
-        obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
+        if self.config.object_anchor_point in ("bounds", "top"):
+            obj_c = self._bounds_middles(points, member, count, code,
+                                         top=self.config.object_anchor_point == "top")
+        else:
+            onehot = member.to(points.dtype)
+            obj_c = torch.einsum("bno,bni->boi", onehot, points) / count.clamp_min(1).to(points.dtype)[..., None]
         obj_c = torch.where(count[..., None] > 0, obj_c, center[:, None, :])
         obj_c = torch.cat([center[:, None, :], obj_c], dim=1)                                     # index 0 = cloud
+        idx = (self.step_anchor + 1).reshape(-1)
         return obj_c[:, idx].reshape(B, S, G, 3)
 
-    def _box_anchors(self, points: torch.Tensor, member: torch.Tensor, count: torch.Tensor,
-                     code: EquivariantCode) -> torch.Tensor:
-        """(B, O, H, 3) per object and ANCHOR_HEIGHTS entry the point of its points' box in the frame
-        an anchor can be: the box's middle across (halfway between the BOUNDS_QUANTILE and
-        1 - BOUNDS_QUANTILE quantiles, linear as numpy's percentile, of the two horizontal frame
-        coordinates) at the box's top, middle or bottom along the frame's third coordinate (up, in the
-        frames that have one). Measured in the equivariant frame, so it moves with the cloud as the
-        centroid does."""
+    def _bounds_middles(self, points: torch.Tensor, member: torch.Tensor, count: torch.Tensor,
+                        code: EquivariantCode, top: bool = False) -> torch.Tensor:
+        """(B, O, 3) per object the middle of its points' box in the frame: halfway between the
+        BOUNDS_QUANTILE and 1 - BOUNDS_QUANTILE quantiles (linear, as numpy's percentile) of each
+        frame coordinate; with `top`, the frame's third coordinate (up, in the frames that have one)
+        at the upper quantile instead. Measured in the equivariant frame, so it moves with the
+        cloud as the centroid does."""
         local = self._into(code.frame, points - code.center[:, None, :])                         # (B, N, 3)
         N = points.shape[1]
         rows = []
@@ -177,11 +149,12 @@ class BiDPPolicy(DiffusionPolicy):
                 v1 = srt.gather(1, i1[:, None, None].expand(-1, 1, 3))[:, 0]
                 ends.append(v0 + frac * (v1 - v0))
             middle = (ends[0] + ends[1]) / 2
-            heights = {"top": ends[1][:, 2:], "middle": middle[:, 2:], "bottom": ends[0][:, 2:]}
-            rows.append(torch.stack([torch.cat([middle[:, :2], heights[h]], dim=1) for h in ANCHOR_HEIGHTS], dim=1))
-        box = torch.stack(rows, dim=1)                                                             # (B, O, H, 3)
-        box = torch.where(count[..., None, None] > 0, box, torch.zeros_like(box))
-        return self._out(code.frame, box) + code.center[:, None, None, :]
+            if top:
+                middle = torch.cat([middle[:, :2], ends[1][:, 2:]], dim=1)
+            rows.append(middle)
+        mid = torch.stack(rows, dim=1)                                                             # (B, O, 3)
+        mid = torch.where(count[..., None] > 0, mid, torch.zeros_like(mid))
+        return self._out(code.frame, mid) + code.center[:, None, :]
 
     # ------------------------------------------------------------------ frames
     @staticmethod
@@ -267,40 +240,13 @@ class BiDPPolicy(DiffusionPolicy):
         grip = (x[..., 9:10] + 1.0) / 2.0
         return torch.cat([pos, vecs[..., 1, :], vecs[..., 2, :], grip], dim=-1)
 
-    def _poses(self, points: torch.Tensor, state: torch.Tensor):
-        """The encoder's pose (centre, scale, frame) of the training set, in chunks."""
+    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
+             labels: torch.Tensor | None) -> None:
+        acts, sts = [], []
         for i in range(0, points.shape[0], FIT_CHUNK):
             pts = points[i:i + FIT_CHUNK]
             center, scale, frame = self.encoder.pose(pts, reference=self._reference(state[i:i + FIT_CHUNK]))
-            yield i, pts, EquivariantCode(center, scale, frame, None, None)  # type: ignore[arg-type]
-
-    def _choose_anchor_heights(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
-                               labels: torch.Tensor) -> None:
-        """object_anchor_point "auto": per predicted step, the height of its object's box
-        (ANCHOR_HEIGHTS) from which the step's positions vary least along the frame's up axis over
-        the training set (the heights differ only along it), where that is clearly less than from the
-        top (AUTO_ANCHOR_GAIN); the top otherwise, and for the steps of no object."""
-        spread = []
-        for h in range(len(ANCHOR_HEIGHTS)):
-            self.anchor_height.fill_(h)
-            ups = [self._frame_actions(feats[i:i + FIT_CHUNK], code,
-                                       self._centres(pts, labels[i:i + FIT_CHUNK], code))[..., 2]
-                   for i, pts, code in self._poses(points, state)]
-            up = torch.cat(ups)                                                                    # (N, S, G)
-            spread.append(up.std(dim=0) if up.shape[0] > 1 else torch.zeros_like(up[0]))
-        spread = torch.stack(spread)
-        best = spread.argmin(dim=0)
-        top = ANCHOR_HEIGHTS.index("top")
-        clearly = spread.min(dim=0).values < AUTO_ANCHOR_GAIN * spread[top]
-        best = torch.where(clearly & (self.step_anchor >= 0), best, torch.full_like(best, top))
-        self.anchor_height.copy_(best)
-
-    def _fit(self, points: torch.Tensor, state: torch.Tensor, feats: torch.Tensor,
-             labels: torch.Tensor | None) -> None:
-        if self.config.object_anchor_point == "auto" and self.needs_labels and labels is not None:
-            self._choose_anchor_heights(points, state, feats, labels)
-        acts, sts = [], []
-        for i, pts, code in self._poses(points, state):
+            code = EquivariantCode(center, scale, frame, None, None)  # type: ignore[arg-type]
             centres = self._centres(pts, None if labels is None else labels[i:i + FIT_CHUNK], code)
             acts.append(self._frame_actions(feats[i:i + FIT_CHUNK], code, centres))
             sts.append(self._frame_state(state[i:i + FIT_CHUNK], code))
