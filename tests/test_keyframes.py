@@ -351,6 +351,16 @@ def _recorded_movers(fixture: str, fps: float, cfg):
     return movers, joint_activity(movers)
 
 
+def _recorded_move(fixture: str, fps: float, cfg, lo: int, truth: int):
+    """_recorded_movers, their frame count and the one move of both hands whose span holds the truth's
+    arrival (frames of the fixture; lo is its first frame in the demonstration)."""
+    from yoto_pipeline.keyframes.extract import motion_segments
+    movers, joint = _recorded_movers(fixture, fps, cfg)
+    seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
+    assert len(seg) == 1, seg
+    return movers, len(movers[0].valid), seg
+
+
 def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     """flip_basket's tracks around its keyframe 2 (frames 40-110 of the synthetic demonstration,
     recorded from the tracker; the truth's arrival is frame 80): both hands carry the basket, the
@@ -359,13 +369,10 @@ def test_a_hand_hidden_before_the_arrival_does_not_time_it():
     as well it came 3 frames late."""
     from dataclasses import replace as _replace
 
-    from yoto_pipeline.keyframes.extract import ExtractionConfig, motion_segments, refine_arrivals
+    from yoto_pipeline.keyframes.extract import ExtractionConfig, refine_arrivals
     fps, lo, truth = 20.0, 40, 80
     cfg = ExtractionConfig()
-    movers, joint = _recorded_movers("flip_basket_hidden_hand_tracks.npz", fps, cfg)
-    n = len(movers[0].valid)
-    seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
-    assert len(seg) == 1, seg
+    movers, n, seg = _recorded_move("flip_basket_hidden_hand_tracks.npz", fps, cfg, lo, truth)
     assert not movers[1].observed[seg[0].end - 6:seg[0].end + 6].any()
     fitted = refine_arrivals(seg, movers, n, fps, cfg)
     assert abs(fitted[0].end + lo - truth) <= 1, fitted
@@ -383,13 +390,10 @@ def test_a_tracker_swing_of_the_rotation_does_not_time_a_translation():
     arrival comes 2 frames late here (3 in the whole video, whose jitter estimates differ)."""
     from dataclasses import replace as _replace
 
-    from yoto_pipeline.keyframes.extract import ExtractionConfig, motion_segments, refine_arrivals
+    from yoto_pipeline.keyframes.extract import ExtractionConfig, refine_arrivals
     fps, lo, truth = 20.0, 236, 268
     cfg = ExtractionConfig()
-    movers, joint = _recorded_movers("flip_basket_setdown_tracks.npz", fps, cfg)
-    n = len(movers[0].valid)
-    seg = [m for m in motion_segments(joint, fps, cfg, movers=movers, together=True) if m.start < truth - lo < m.end + 5]
-    assert len(seg) == 1, seg
+    movers, n, seg = _recorded_move("flip_basket_setdown_tracks.npz", fps, cfg, lo, truth)
     fitted = refine_arrivals(seg, movers, n, fps, cfg)
     assert abs(fitted[0].end + lo - truth) <= 1, fitted
     every = refine_arrivals(seg, movers, n, fps, _replace(cfg, arrival_min_turn_deg=0.0))
