@@ -12,6 +12,10 @@
 # squeezing too hard or too far apart lifts the whole box), and the lid must come up level and
 # held by both hands (the other failure: without coordination it tilts and falls). Units: metres,
 # degrees.
+#
+# The four cartons are printed (surface: printed): evenly lit, a flat-coloured top gives stereo
+# nothing to match, and the camera saw the red cookie box's near end only. The held-out storage
+# box is plain grey plastic.
 name: uncover_lid
 description: >-
   Both hands come down beside the lid's long sides, squeeze its skirt, lift it 11 cm, carry it
@@ -24,13 +28,13 @@ objects:
     kind: lidded_box
     instances:
       - {category: shoe_box, size_cm: [24, 15, 10], mass_kg: 0.35, color: [0.85, 0.8, 0.7],
-         params: {lid_height_cm: 3.0, lid_mass_kg: 0.08}}
+         params: {lid_height_cm: 3.0, lid_mass_kg: 0.08}, surface: printed}
       - {category: cookie_box, size_cm: [22, 16, 9], mass_kg: 0.3, color: [0.8, 0.25, 0.25],
-         params: {lid_height_cm: 2.5, lid_mass_kg: 0.07}}
+         params: {lid_height_cm: 2.5, lid_mass_kg: 0.07}, surface: printed}
       - {category: gift_box, size_cm: [20, 14, 10], mass_kg: 0.28, color: [0.3, 0.55, 0.8],
-         params: {lid_height_cm: 3.5, lid_mass_kg: 0.07}}
+         params: {lid_height_cm: 3.5, lid_mass_kg: 0.07}, surface: printed}
       - {category: tea_gift_box, size_cm: [26, 17, 9], mass_kg: 0.4, color: [0.3, 0.5, 0.3],
-         params: {lid_height_cm: 3.0, lid_mass_kg: 0.1}}
+         params: {lid_height_cm: 3.0, lid_mass_kg: 0.1}, surface: printed}
       - {category: storage_box, size_cm: [25, 18, 12], mass_kg: 0.45, color: [0.6, 0.6, 0.63],
          params: {lid_height_cm: 4.0, lid_mass_kg: 0.12}}
     held_out: [storage_box]

@@ -148,6 +148,8 @@ def canonical_hash(payload: Any) -> str:
 
 # sections added to the DSL after tasks were written, with their defaults (LoadedTask._spec_dump)
 _OPTIONAL_SECTIONS = {"injection": Injection().model_dump(mode="json")}
+# instance fields added after tasks were written, with their defaults (dropped from the dump likewise)
+_OPTIONAL_INSTANCE_FIELDS = {"surface": "plain"}
 
 
 @dataclass(frozen=True)
@@ -186,6 +188,11 @@ class LoadedTask:
         for section, default in _OPTIONAL_SECTIONS.items():
             if dump.get(section) == default:
                 dump.pop(section)
+        for obj in dump.get("objects", []):
+            for inst in obj["instances"]:
+                for key, default in _OPTIONAL_INSTANCE_FIELDS.items():
+                    if inst.get(key) == default:
+                        inst.pop(key)
         return dump
 
     @property

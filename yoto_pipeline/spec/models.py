@@ -44,6 +44,9 @@ class Instance(Strict):
     mass_kg: PositiveFloat
     color: tuple[float, float, float] = Field(default=(0.6, 0.6, 0.6), description="RGB in [0, 1]")
     params: dict[str, float] = Field(default_factory=dict, description="kind-specific parameters")
+    surface: Literal["plain", "printed"] = Field(
+        "plain", description="'plain': one flat colour; 'printed': the colour with a fine random print "
+                             "(a printed carton, a label), which stereo matching can lock on to")
 
     @field_validator("color")
     @classmethod

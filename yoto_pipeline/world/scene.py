@@ -12,6 +12,7 @@ from ..spec.loader import LoadedTask
 from ..spec.models import Instance, Pose2D
 from .camera import camera_mjcf
 from .objects import ObjectContext, ObjectXml, builder_for
+from .objects.surface import apply_surface
 from .robot import ARMS, arm_mjcf
 
 
@@ -111,7 +112,8 @@ def build_scene(task: LoadedTask, instances: dict[str, str] | None = None,
         placed[obj.name] = (poses or {}).get(obj.name) or spec.placement.objects[obj.name].teach
 
     arms = {a: arm_mjcf(cell.robot, a, cell.arms[a]) for a in ARMS}
-    objects = {o.name: builder_for(o.kind)(ObjectContext(o, chosen[o.name], placed[o.name], cell.physics))
+    objects = {o.name: apply_surface(o.name, chosen[o.name].surface,
+                                     builder_for(o.kind)(ObjectContext(o, chosen[o.name], placed[o.name], cell.physics)))
                for o in spec.objects}
     tx, ty = cell.table.size_m
     th = cell.table.thickness_m
