@@ -13,9 +13,8 @@
 # held by both hands (the other failure: without coordination it tilts and falls). Units: metres,
 # degrees.
 #
-# The four cartons are printed (surface: printed): evenly lit, a flat-coloured top gives stereo
-# nothing to match, and the camera saw the red cookie box's near end only. The held-out storage
-# box is plain grey plastic.
+# The boxes are printed (surface: printed): evenly lit, a flat-coloured top gives stereo nothing
+# to match, and the camera saw the red cookie box's near end only.
 name: uncover_lid
 description: >-
   Both hands come down beside the lid's long sides, squeeze its skirt, lift it 11 cm, carry it
@@ -36,7 +35,7 @@ objects:
       - {category: tea_gift_box, size_cm: [26, 17, 9], mass_kg: 0.4, color: [0.3, 0.5, 0.3],
          params: {lid_height_cm: 3.0, lid_mass_kg: 0.1}, surface: printed}
       - {category: storage_box, size_cm: [25, 18, 12], mass_kg: 0.45, color: [0.6, 0.6, 0.63],
-         params: {lid_height_cm: 4.0, lid_mass_kg: 0.12}}
+         params: {lid_height_cm: 4.0, lid_mass_kg: 0.12}, surface: printed}
     held_out: [storage_box]
 
 # 9 positions (paper): 9 positions x 5 instances = 45 rollouts.

@@ -62,7 +62,11 @@ def test_the_scene_compiles_the_print_onto_the_box_and_its_lid():
     bodies = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) for g in range(m.ngeom)
               if m.geom_matid[g] == mat}
     assert {"lidded_box", "lidded_box/lid"} <= bodies
-    plain = build_scene(task, {"lidded_box": "storage_box"}).model   # the held-out box is plain plastic
+
+
+def test_a_plain_instance_has_no_print(tmp_path):
+    task = _task_with_surface(tmp_path, "plain")
+    plain = build_scene(task, {"lidded_box": "cookie_box"}).model
     assert mujoco.mj_name2id(plain, mujoco.mjtObj.mjOBJ_MATERIAL, material_name("lidded_box")) == -1
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import mujoco
@@ -38,6 +38,8 @@ from .ik import ArmIK, IKResult, arm_solvers, pose_error
 from .keyposes import BimanualKeyframe
 from .linear import plan_linear
 from .planner import JointPathPlanner, PlanQuery
+from .press_hold import (SQUEEZE_DWELL_S, SQUEEZE_FORCE_N, SQUEEZE_MAX_STEPS, SQUEEZE_STEP_M, PressHold,
+                         press_part)
 from .table_clearance import keep_above_table
 from .trajectory import JointLimits, plan_joint_trajectory, synchronize
 
@@ -89,6 +91,9 @@ class KeyframeReport:
     avoided_collisions: list[Collision] = field(default_factory=list)   # of the direct move the planner avoided
     live_contacts: list[Collision] = field(default_factory=list)
     guard_travel_m: dict[str, float] = field(default_factory=dict)   # a guarded move's travel past the target
+    press_hold: str | None = None           # the part both hands carried as a rigid pair (press_hold.py)
+    squeeze_travel_m: float = 0.0           # each hand's travel toward the other while regulating the squeeze
+    squeeze_force_n: dict[str, dict[str, float]] = field(default_factory=dict)  # "before" / "after": arm -> N
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
 
@@ -157,8 +162,11 @@ class BimanualExecutor:
                  linear_when_holding: bool = True, velocity_feedforward: bool = True,
                  jaw_symmetric: bool = True, collision_step_rad: float = 0.01,
                  retreat_m: float = 0.04, approach_m: float = 0.04, monitor_every: int = 10, seed: int = 0,
-                 virtual_floor: bool = False):
+                 virtual_floor: bool = False, press_holds: bool = True):
         self.scene = scene
+        # two hands squeezing one part with closed fingers: the squeeze is regulated by force and the
+        # pair then moves rigidly until it lets go (press_hold.py)
+        self.press_holds = bool(press_holds)
         # keyposes that would bring a gripper within a few mm of the table are raised before they are
         # run (motion.table_clearance): for keyposes read from a video, carried to a new placement
         # or predicted by a policy; the teaching's own are run as given
@@ -657,6 +665,52 @@ class BimanualExecutor:
             if not pending:
                 return
 
+    def _regulate_squeeze(self, k: int, part: str, q_cmd, targets, data, report, allowed, holding,
+                          counters, on_frame, frame_every) -> None:
+        """Both hands squeeze `part` between them: they step toward each other (or apart) along the
+        line between their TCPs, SQUEEZE_STEP_M each at a time, until each presses the part with a
+        normal force inside SQUEEZE_FORCE_N, for at most SQUEEZE_MAX_STEPS steps; targets and q_cmd
+        become where they stopped."""
+        low, high = SQUEEZE_FORCE_N
+        act = self.scene.arm_actuators
+        dwell = max(1, int(round(SQUEEZE_DWELL_S / self.dt)))
+        self._step(data, dwell, counters, on_frame, frame_every)
+
+        def forces() -> dict[str, float]:
+            return {a: world_state.gripper_contact_force(self.scene, data, a, part) for a in ("L", "R")}
+
+        force = forces()
+        report.squeeze_force_n = {"before": dict(force)}
+        travel = 0.0
+        for s in range(SQUEEZE_MAX_STEPS):
+            if min(force.values()) >= low and max(force.values()) <= high:
+                break
+            sign = 1.0 if min(force.values()) < low else -1.0
+            line = targets["R"][:3, 3] - targets["L"][:3, 3]
+            line /= np.linalg.norm(line)
+            moves, reached = {}, {}
+            for a, inward in (("L", line), ("R", -line)):
+                T = targets[a].copy()
+                T[:3, 3] += sign * SQUEEZE_STEP_M * inward
+                rng = np.random.default_rng([self.seed, k, ARMS.index(a), 200 + s])
+                res = self.solvers[a].solve(T, q_seed=q_cmd[a], rng=rng)
+                if not res.success:
+                    break
+                moves[a] = plan_joint_trajectory(q_cmd[a], res.q, self.limits)
+                reached[a] = (T, res.q)
+            if len(reached) < 2:
+                break    # the squeeze ends where either arm cannot go on
+            self._follow(synchronize(moves), data, counters, on_frame, frame_every)
+            for a, (T, q) in reached.items():
+                data.ctrl[act[a]] = q
+                q_cmd[a], targets[a] = q.copy(), T
+            travel += sign * SQUEEZE_STEP_M
+            self._step(data, dwell, counters, on_frame, frame_every)
+            self._monitor(data, report, allowed, holding)
+            force = forces()
+        report.squeeze_travel_m = travel
+        report.squeeze_force_n["after"] = dict(force)
+
     # ------------------------------------------------------------------ the run
     def run(self, keyframes: list[BimanualKeyframe], data: mujoco.MjData | None = None,
             on_keyframe: KeyframeCallback | None = None, on_frame: FrameCallback | None = None,
@@ -681,8 +735,9 @@ class BimanualExecutor:
         q_cmd = {a: np.array(data.ctrl[act[a]], float) for a in ARMS}
         grip_state = {a: "open" if data.ctrl[grip_act[a]] >= 0.5 * self.max_opening else "closed" for a in ARMS}
         raised: list[list] = []
+        keyframes = list(keyframes)   # a press hold replaces keyframes as it runs them; the caller's list stays
         if self.virtual_floor:
-            keyframes, raised = keep_above_table(self, list(keyframes),
+            keyframes, raised = keep_above_table(self, keyframes,
                                                  {a: data.qpos[scene.arm_qpos_adr[a]].copy() for a in ARMS},
                                                  start_grips=dict(grip_state))
         holding = {a: (holding or {}).get(a) for a in ARMS}
@@ -694,9 +749,19 @@ class BimanualExecutor:
         failures: list[Failure] = []
         stopped = False
 
+        press: PressHold | None = None
         for pos, kf in enumerate(keyframes):
             k = kf.index
             kwall = time.perf_counter()
+            if press is not None:
+                both = set(kf.targets) == {"L", "R"} and all(t.grip == "closed" for t in kf.targets.values())
+                if not both or press.releases(kf.targets["L"].pose, kf.targets["R"].pose):
+                    press = None
+                else:
+                    pose_L, pose_R = press.held_pair_targets(kf.targets["L"].pose, kf.targets["R"].pose)
+                    kf = replace(kf, targets={"L": replace(kf.targets["L"], pose=pose_L),
+                                              "R": replace(kf.targets["R"], pose=pose_R)})
+                    keyframes[pos] = kf
             # Intended contacts. An arm that holds its pose keeps the contact its last keyframe made
             # (fingers on that object); a moving arm may make contact with the object its keypose
             # refers to (fingers, contact lasting to the end: grasping, pressing, pushing); a
@@ -809,6 +874,18 @@ class BimanualExecutor:
             if goals:
                 self._guarded_extension(k, goals, q_start, q_cmd, targets, data, report, allowed, holding,
                                         counters, on_frame, frame_every)
+            part = press_part(goals, {a: grip_state[a] == "closed" for a in ARMS},
+                              {a: t.grip for a, t in kf.targets.items()}) if self.press_holds else None
+            if part is not None:
+                self._regulate_squeeze(k, part, q_cmd, targets, data, report, allowed, holding,
+                                       counters, on_frame, frame_every)
+                # the pair as the keyframe's own poses (before any jaw flip) at the squeezed positions
+                held_poses = {}
+                for a in ("L", "R"):
+                    held_poses[a] = kf.targets[a].pose.copy()
+                    held_poses[a][:3, 3] = targets[a][:3, 3]
+                press = PressHold(part, held_poses["L"], held_poses["R"])
+            report.press_hold = press.part if press is not None else None
             # --- gripper actions
             closing = [a for a, t in kf.targets.items() if t.grip == "closed" and grip_state[a] == "open"]
             opening = [a for a, t in kf.targets.items() if t.grip == "open" and grip_state[a] == "closed"]

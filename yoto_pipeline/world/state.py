@@ -174,6 +174,23 @@ def gripper_contacts(scene: "Scene", data: mujoco.MjData, arm: str, target: str)
     return touching(scene.model, data, gripper_geom_ids(scene.model, arm), object_geom_ids(scene, target))
 
 
+def gripper_contact_force(scene: "Scene", data: mujoco.MjData, arm: str, target: str) -> float:
+    """Total normal force (N) between arm A's gripper geoms and the object (or part)."""
+    if data.ncon == 0:
+        return 0.0
+    grip = np.asarray(list(gripper_geom_ids(scene.model, arm).values()), int)
+    part = np.asarray(list(object_geom_ids(scene, target)), int)
+    pairs = np.asarray(data.contact.geom[:data.ncon])
+    hits = np.nonzero((np.isin(pairs[:, 0], grip) & np.isin(pairs[:, 1], part)) |
+                      (np.isin(pairs[:, 1], grip) & np.isin(pairs[:, 0], part)))[0]
+    wrench = np.zeros(6)
+    total = 0.0
+    for i in hits:
+        mujoco.mj_contactForce(scene.model, data, int(i), wrench)
+        total += abs(float(wrench[0]))
+    return total
+
+
 def particle_positions(scene: "Scene", data: mujoco.MjData, obj: str) -> np.ndarray:
     """World positions (N x 3) of the particle bodies an object's builder declared."""
     if obj not in scene.objects:
