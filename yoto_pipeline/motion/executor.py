@@ -15,7 +15,9 @@ The moving arms' position servos then follow the plan step by step while the hol
 targets stay where they are. On arrival the grippers take the keyframe's state (open: the servo
 target jumps to the full opening; closed: the target ramps to zero over gripper.close_time_s and
 the jaws squeeze with at most the actuator's force limit -- a physical friction grasp, no weld),
-and the scene settles for motion.settle_s. The scene's runtime rules (world/runtime.py) are
+and the scene settles for motion.settle_s. Where both hands, fingers already closed, must end a
+keyframe touching one part, they squeeze it with a regulated force and keep that opening until they
+let go (press_hold.py). The scene's runtime rules (world/runtime.py) are
 applied every 10 steps. A callback at the end of every keyframe can score the state and stop the
 run; another receives frames every N steps for videos.
 """
@@ -91,7 +93,7 @@ class KeyframeReport:
     avoided_collisions: list[Collision] = field(default_factory=list)   # of the direct move the planner avoided
     live_contacts: list[Collision] = field(default_factory=list)
     guard_travel_m: dict[str, float] = field(default_factory=dict)   # a guarded move's travel past the target
-    press_hold: str | None = None           # the part both hands carried as a rigid pair (press_hold.py)
+    press_hold: str | None = None           # the part both hands held at the squeeze's opening (press_hold.py)
     squeeze_travel_m: float = 0.0           # each hand's travel toward the other while regulating the squeeze
     squeeze_force_n: dict[str, dict[str, float]] = field(default_factory=dict)  # "before" / "after": arm -> N
     sim_time_s: float = 0.0
@@ -165,7 +167,7 @@ class BimanualExecutor:
                  virtual_floor: bool = False, press_holds: bool = True):
         self.scene = scene
         # two hands squeezing one part with closed fingers: the squeeze is regulated by force and the
-        # pair then moves rigidly until it lets go (press_hold.py)
+        # hands then keep that opening until they let go (press_hold.py)
         self.press_holds = bool(press_holds)
         # keyposes that would bring a gripper within a few mm of the table are raised before they are
         # run (motion.table_clearance): for keyposes read from a video, carried to a new placement

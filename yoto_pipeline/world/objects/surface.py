@@ -4,11 +4,14 @@ A "plain" object is one flat colour. Stereo matching finds nothing to match on a
 is lit evenly (a saturated colour clips to one value), so the binocular camera sees such an object
 only by its edges and shading, and which of its faces it sees changes with the placement. Real
 printed cartons and labelled bottles carry texture; "printed" gives the object's geoms a fine
-random print: MuJoCo's deterministic random-mark texture, square texels of PRINT_TEXEL_M on every
-face whatever the geom's size (texuniform), darkened by PRINT_MARK where marked and multiplied by
-the geom's own colour, so hues, shading and what the glove detector sees as saturated stay as they
-were. The print repeats every PRINT_TEXELS texels (0.4 m), more than any object's face, so that
-stereo meets no periodic pattern on an object.
+random print: MuJoCo's random-mark texture (the same texels in every process: its generator has a
+fixed seed), square texels of PRINT_TEXEL_M on every face whatever the geom's size (texuniform),
+darkened by PRINT_MARK where marked and multiplied by the geom's own colour, so that hue and
+saturation stay the instance's. The print repeats every PRINT_TEXELS texels (0.4 m), more than any
+object's face, so that stereo meets no periodic pattern on an object. A printed object near the
+teacher's hands changes what the glove detector sees around its markers: open_box's orange-brown
+cartons, printed, moved its demonstration's keyframes enough to fail their replay (BENCHMARKS.md,
+Perception, fourteenth session).
 """
 from __future__ import annotations
 
