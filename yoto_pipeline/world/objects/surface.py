@@ -8,10 +8,10 @@ random print: MuJoCo's random-mark texture (the same texels in every process: it
 fixed seed), square texels of PRINT_TEXEL_M on every face whatever the geom's size (texuniform),
 darkened by PRINT_MARK where marked and multiplied by the geom's own colour, so that hue and
 saturation stay the instance's. The print repeats every PRINT_TEXELS texels (0.4 m), more than any
-object's face, so that stereo meets no periodic pattern on an object. A printed object near the
-teacher's hands changes what the glove detector sees around its markers: open_box's orange-brown
-cartons, printed, moved its demonstration's keyframes enough to fail their replay (BENCHMARKS.md,
-Perception, fourteenth session).
+object's face, so that stereo meets no periodic pattern on an object. Printing the object a
+demonstration shows changes its pixels around the teacher's hands, and so its tracks a little:
+open_box's cartons, printed, moved its keyposes enough for their replay to miss a short flap, where
+the flick needs about a millimetre (BENCHMARKS.md, Perception, fourteenth session).
 """
 from __future__ import annotations
 
