@@ -621,6 +621,28 @@ class BimanualExecutor:
             if (c.geom1, c.geom2) not in seen:
                 report.live_contacts.append(c)
 
+    def _step_to(self, k: int, poses: dict[str, np.ndarray], tag: int, q_cmd, targets, data, counters, on_frame,
+                 frame_every, require_all: bool = False) -> set[str]:
+        """A small corrective move of a guarded move or a squeeze: each arm of poses to its TCP pose
+        (IK seeded at its command, rng seeded by tag), one synchronized joint move for the arms IK
+        reaches -- none unless every arm is reached where require_all; targets[a] and q_cmd[a] become
+        the reached poses. The arms reached (empty: nothing moved)."""
+        act = self.scene.arm_actuators
+        moves, reached = {}, {}
+        for a, T in poses.items():
+            rng = np.random.default_rng([self.seed, k, ARMS.index(a), tag])
+            res = self.solvers[a].solve(T, q_seed=q_cmd[a], rng=rng)
+            if res.success:
+                moves[a] = plan_joint_trajectory(q_cmd[a], res.q, self.limits)
+                reached[a] = (T, res.q)
+        if not reached or (require_all and len(reached) < len(poses)):
+            return set()
+        self._follow(synchronize(moves), data, counters, on_frame, frame_every)
+        for a, (T, q) in reached.items():
+            data.ctrl[act[a]] = q
+            q_cmd[a], targets[a] = q.copy(), T
+        return set(reached)
+
     def _guarded_extension(self, k: int, goals: dict[str, str], q_start, q_cmd, targets, data, report,
                            allowed, holding, counters, on_frame, frame_every) -> None:
         """A guarded move: each arm of goals whose gripper does not touch its part on arrival goes
@@ -632,7 +654,6 @@ class BimanualExecutor:
                    if not world_state.gripper_contacts(self.scene, data, a, part)}
         if not pending:
             return
-        act = self.scene.arm_actuators
         direction = {}
         for a in pending:
             d = targets[a][:3, 3] - self.solvers[a].fk(q_start[a])[:3, 3]
@@ -641,23 +662,16 @@ class BimanualExecutor:
         goal0 = {a: targets[a].copy() for a in pending}
         dwell = max(1, int(round(GUARD_DWELL_S / self.dt)))
         for s in range(1, int(round(GUARD_TRAVEL_M / GUARD_STEP_M)) + 1):
-            moves, reached = {}, {}
-            for a in list(pending):
-                T = goal0[a].copy()
-                T[:3, 3] += direction[a] * GUARD_STEP_M * s
-                rng = np.random.default_rng([self.seed, k, ARMS.index(a), 100 + s])
-                res = self.solvers[a].solve(T, q_seed=q_cmd[a], rng=rng)
-                if not res.success:
-                    pending.pop(a)       # the guard ends where the arm cannot go on
-                    continue
-                moves[a] = plan_joint_trajectory(q_cmd[a], res.q, self.limits)
-                reached[a] = (T, res.q)
-            if not moves:
+            poses = {}
+            for a in pending:
+                poses[a] = goal0[a].copy()
+                poses[a][:3, 3] += direction[a] * GUARD_STEP_M * s
+            reached = self._step_to(k, poses, 100 + s, q_cmd, targets, data, counters, on_frame, frame_every)
+            for a in set(pending) - reached:
+                pending.pop(a)           # the guard ends where the arm cannot go on
+            if not reached:
                 return
-            self._follow(synchronize(moves), data, counters, on_frame, frame_every)
-            for a, (T, q) in reached.items():
-                data.ctrl[act[a]] = q
-                q_cmd[a], targets[a] = q.copy(), T
+            for a in reached:
                 report.guard_travel_m[a] = GUARD_STEP_M * s
             self._step(data, dwell, counters, on_frame, frame_every)
             self._monitor(data, report, allowed, holding)
@@ -674,7 +688,6 @@ class BimanualExecutor:
         normal force inside SQUEEZE_FORCE_N, for at most SQUEEZE_MAX_STEPS steps; targets and q_cmd
         become where they stopped."""
         low, high = SQUEEZE_FORCE_N
-        act = self.scene.arm_actuators
         dwell = max(1, int(round(SQUEEZE_DWELL_S / self.dt)))
         self._step(data, dwell, counters, on_frame, frame_every)
 
@@ -690,22 +703,13 @@ class BimanualExecutor:
             sign = 1.0 if min(force.values()) < low else -1.0
             line = targets["R"][:3, 3] - targets["L"][:3, 3]
             line /= np.linalg.norm(line)
-            moves, reached = {}, {}
+            poses = {}
             for a, inward in (("L", line), ("R", -line)):
-                T = targets[a].copy()
-                T[:3, 3] += sign * SQUEEZE_STEP_M * inward
-                rng = np.random.default_rng([self.seed, k, ARMS.index(a), 200 + s])
-                res = self.solvers[a].solve(T, q_seed=q_cmd[a], rng=rng)
-                if not res.success:
-                    break
-                moves[a] = plan_joint_trajectory(q_cmd[a], res.q, self.limits)
-                reached[a] = (T, res.q)
-            if len(reached) < 2:
+                poses[a] = targets[a].copy()
+                poses[a][:3, 3] += sign * SQUEEZE_STEP_M * inward
+            if not self._step_to(k, poses, 200 + s, q_cmd, targets, data, counters, on_frame, frame_every,
+                                 require_all=True):
                 break    # the squeeze ends where either arm cannot go on
-            self._follow(synchronize(moves), data, counters, on_frame, frame_every)
-            for a, (T, q) in reached.items():
-                data.ctrl[act[a]] = q
-                q_cmd[a], targets[a] = q.copy(), T
             travel += sign * SQUEEZE_STEP_M
             self._step(data, dwell, counters, on_frame, frame_every)
             self._monitor(data, report, allowed, holding)

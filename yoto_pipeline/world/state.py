@@ -149,19 +149,20 @@ def gripper_geom_ids(model: mujoco.MjModel, arm: str, parts: Iterable[str] = GRI
     return out
 
 
+def _contacts_between(data: mujoco.MjData, geoms_a: Iterable[int], geoms_b: Iterable[int]) -> np.ndarray:
+    """(ncon,) bool: which of data's contacts join a geom of geoms_a with one of geoms_b."""
+    pairs = np.asarray(data.contact.geom[:data.ncon]).reshape(-1, 2)
+    a = np.isin(pairs, np.asarray(list(geoms_a), int))
+    b = np.isin(pairs, np.asarray(list(geoms_b), int))
+    return (a[:, 0] & b[:, 1]) | (a[:, 1] & b[:, 0])
+
+
 def touching(model: mujoco.MjModel, data: mujoco.MjData, geoms_a: dict[str, int],
              geoms_b: Iterable[int]) -> set[str]:
     """Names (keys of geoms_a) of the geoms of geoms_a in contact with any geom of geoms_b."""
     if data.ncon == 0:
         return set()
-    pairs = np.asarray(data.contact.geom[:data.ncon])
-    b = np.isin(pairs, np.asarray(list(geoms_b), int))
-    out = set()
-    for name, gid in geoms_a.items():
-        a = pairs == gid
-        if np.any((a[:, 0] & b[:, 1]) | (a[:, 1] & b[:, 0])):
-            out.add(name)
-    return out
+    return {name for name, gid in geoms_a.items() if _contacts_between(data, (gid,), geoms_b).any()}
 
 
 def pad_contacts(scene: "Scene", data: mujoco.MjData, arm: str, target: str) -> set[str]:
@@ -178,14 +179,10 @@ def gripper_contact_force(scene: "Scene", data: mujoco.MjData, arm: str, target:
     """Total normal force (N) between arm A's gripper geoms and the object (or part)."""
     if data.ncon == 0:
         return 0.0
-    grip = np.asarray(list(gripper_geom_ids(scene.model, arm).values()), int)
-    part = np.asarray(list(object_geom_ids(scene, target)), int)
-    pairs = np.asarray(data.contact.geom[:data.ncon])
-    hits = np.nonzero((np.isin(pairs[:, 0], grip) & np.isin(pairs[:, 1], part)) |
-                      (np.isin(pairs[:, 1], grip) & np.isin(pairs[:, 0], part)))[0]
+    hits = _contacts_between(data, gripper_geom_ids(scene.model, arm).values(), object_geom_ids(scene, target))
     wrench = np.zeros(6)
     total = 0.0
-    for i in hits:
+    for i in np.nonzero(hits)[0]:
         mujoco.mj_contactForce(scene.model, data, int(i), wrench)
         total += abs(float(wrench[0]))
     return total
