@@ -359,18 +359,12 @@ class PolicyDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return int(self.episodes.size)
 
-    def stored_clouds(self, episodes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(n, P_stored, 3) clouds as the store holds them (not subsampled) and (n, P_stored) the object
-        index of each point: meta/point_object for the object cloud; the scene cloud stores none, so
-        every point of it is -1 (not attributed)."""
-        episodes = self.episodes if episodes is None else episodes
+    def _gather(self, episodes: np.ndarray) -> dict[str, torch.Tensor]:
         cloud = self.store.clouds(self.observation, episodes)
+        # which object each point is: meta/point_object for the object cloud; the scene cloud stores
+        # none, so every point of it is -1 (not attributed)
         labels = (self.store.rows("meta/point_object", episodes).astype(np.int64) if self.observation == "object"
                   else np.full(cloud.shape[:2], -1, np.int64))
-        return cloud, labels
-
-    def _gather(self, episodes: np.ndarray) -> dict[str, torch.Tensor]:
-        cloud, labels = self.stored_clouds(episodes)
         cloud, labels = subsample(cloud, self.num_points, labels=labels)
         state = self.store.initial_state(episodes).astype(np.float32)
         paired = (self.store.dense_actions(episodes) if self.layout.kind == "dense"

@@ -97,11 +97,6 @@ class PolicyConfig(Strict):
     # the paper-count trials the box's middle in height moved 70-100 mm (std 11), its top 2 mm. Needs
     # a frame whose third axis is up (workcell, object, gravity) for "top"
     object_anchor_point: Literal["top", "bounds", "centroid"] = "top"
-    # each training step, every cloud loses a random fraction below this of its stored points beyond
-    # a plane of random direction before the farthest-point sample to num_points (cloud_cut.py:
-    # what stereo sees of a plain wall swings between placements, and the augmented store repeats one
-    # view per rollout); 0 = the stored clouds' one sample, as before the field
-    cloud_cut: float = Field(0.0, ge=0.0, lt=1.0)
     encoder: EncoderConfig
     unet: UNetConfig
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -143,8 +138,6 @@ class PolicyConfig(Strict):
             data["optim"].pop(k, None)
         if self.action_anchor != "object":
             data.pop("object_anchor_point", None)   # only object anchors read it
-        if self.cloud_cut == 0:
-            data.pop("cloud_cut", None)             # the digests of configs from before the field
         blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 

@@ -46,7 +46,6 @@ from .errors import PolicyError
 from .factory import make_policy, method_config, split_scale
 from .modeling import DiffusionPolicy
 from .plots import loss_curve_png
-from .cloud_cut import cut_and_sample, in_sampling_order
 from .seeding import rng, seed_int
 
 log = logging.getLogger("yoto_pipeline.policy")
@@ -73,10 +72,6 @@ class TrainingData:
     state: torch.Tensor    # (N, 26)
     feats: torch.Tensor    # (N, S, G, 10)
     episodes: np.ndarray   # store episode ids
-    # the stored clouds before the farthest-point sample (N, P_stored, 3) and their labels, kept
-    # only where the config cuts clouds afresh every step (cloud_cut.py)
-    stored_points: torch.Tensor | None = None
-    stored_labels: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -155,11 +150,7 @@ def prepare_data(dataset_dir: str | os.PathLike, spec: TaskSpec, config: PolicyC
     dataset = PolicyDataset(store, layout, config.observation, config.num_points, episodes)
     full = dataset.all()
     feats = torch.from_numpy(actions_to_features(full["action"].numpy()))
-    stored = [None, None]
-    if config.cloud_cut > 0:
-        stored = list(in_sampling_order(*dataset.stored_clouds()))
-    return TrainingData(store, layout, dataset, full["points"], full["labels"], full["state"], feats, episodes,
-                        *stored)
+    return TrainingData(store, layout, dataset, full["points"], full["labels"], full["state"], feats, episodes)
 
 
 def _device(config: PolicyConfig) -> torch.device:
@@ -316,14 +307,7 @@ def train(dataset_dir: str | os.PathLike, task_spec: TaskSpec | LoadedTask, meth
                 perm_epoch = epoch
             idx = torch.from_numpy(perm[within * o.batch_size:(within + 1) * o.batch_size]).to(device)
             gen = torch.Generator().manual_seed(seed_int(*base, "step", step))
-            if config.cloud_cut > 0:
-                cut_gen = torch.Generator().manual_seed(seed_int(*base, "cloud_cut", step))
-                batch_points, batch_labels = cut_and_sample(data.stored_points[idx.cpu()], data.stored_labels[idx.cpu()],
-                                                            config.num_points, config.cloud_cut, cut_gen)
-                batch_points, batch_labels = batch_points.to(device), batch_labels.to(device)
-            else:
-                batch_points, batch_labels = points[idx], labels[idx]
-            loss = model.compute_loss(batch_points, state[idx], feats[idx], gen, batch_labels)
+            loss = model.compute_loss(points[idx], state[idx], feats[idx], gen, labels[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if o.grad_clip > 0:
