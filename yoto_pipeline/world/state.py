@@ -149,12 +149,19 @@ def gripper_geom_ids(model: mujoco.MjModel, arm: str, parts: Iterable[str] = GRI
     return out
 
 
+def _contact_pairs(data: mujoco.MjData) -> np.ndarray:
+    return np.asarray(data.contact.geom[:data.ncon]).reshape(-1, 2)
+
+
+def _joining(in_a: np.ndarray, in_b: np.ndarray) -> np.ndarray:
+    """(ncon,) bool from two (ncon, 2) membership masks of the contact pairs: a contact joins A and B."""
+    return (in_a[:, 0] & in_b[:, 1]) | (in_a[:, 1] & in_b[:, 0])
+
+
 def _contacts_between(data: mujoco.MjData, geoms_a: Iterable[int], geoms_b: Iterable[int]) -> np.ndarray:
     """(ncon,) bool: which of data's contacts join a geom of geoms_a with one of geoms_b."""
-    pairs = np.asarray(data.contact.geom[:data.ncon]).reshape(-1, 2)
-    a = np.isin(pairs, np.asarray(list(geoms_a), int))
-    b = np.isin(pairs, np.asarray(list(geoms_b), int))
-    return (a[:, 0] & b[:, 1]) | (a[:, 1] & b[:, 0])
+    pairs = _contact_pairs(data)
+    return _joining(np.isin(pairs, np.asarray(list(geoms_a), int)), np.isin(pairs, np.asarray(list(geoms_b), int)))
 
 
 def touching(model: mujoco.MjModel, data: mujoco.MjData, geoms_a: dict[str, int],
@@ -162,7 +169,9 @@ def touching(model: mujoco.MjModel, data: mujoco.MjData, geoms_a: dict[str, int]
     """Names (keys of geoms_a) of the geoms of geoms_a in contact with any geom of geoms_b."""
     if data.ncon == 0:
         return set()
-    return {name for name, gid in geoms_a.items() if _contacts_between(data, (gid,), geoms_b).any()}
+    pairs = _contact_pairs(data)
+    in_b = np.isin(pairs, np.asarray(list(geoms_b), int))    # once for every geom of geoms_a
+    return {name for name, gid in geoms_a.items() if _joining(pairs == gid, in_b).any()}
 
 
 def pad_contacts(scene: "Scene", data: mujoco.MjData, arm: str, target: str) -> set[str]:
