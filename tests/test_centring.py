@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from yoto_pipeline.proliferate.centring import centre_keyposes, keypose_groups
+from yoto_pipeline.proliferate.centring import centre_keyposes, keypose_groups, repair_keyposes, substep_of_keyframe
 from yoto_pipeline.proliferate.inject import inject
 from yoto_pipeline.proliferate.reference import reference_keyframes
 from yoto_pipeline.spec import SpecError, load_task
@@ -97,6 +97,37 @@ def test_a_window_with_no_room_either_way_leaves_the_group():
                                         lambda p: None if np.allclose(p, base) else "moved")
     assert np.allclose(poses, base)
     assert [(w.low_mm, w.high_mm, w.shift_mm, w.limited) for w in windows] == [(0, 0, 0, True)] * 3
+
+
+def test_a_failing_substep_is_repaired_by_the_least_nudge_of_one_group():
+    base = _poses()
+    side = FRAMES["box/side"][:3, :3]
+
+    def failure(poses):
+        # "push" passes only with R's keyframe 3 at +3..+5 mm along box/side z (or its whole group at
+        # -4 mm along y, a larger nudge that must not be the one taken)
+        d3 = side.T @ (poses[3, 1, :3, 3] - base[3, 1, :3, 3]) * 1000
+        d2 = side.T @ (poses[2, 1, :3, 3] - base[2, 1, :3, 3]) * 1000
+        if 3.5 < d3[2] < 5.5 and np.allclose(d2, 0):
+            return None
+        if np.allclose(d3, d2) and np.isclose(d3[1], -4) and np.allclose(d3[[0, 2]], 0):
+            return None
+        return "push: R slips"
+
+    config = KeyposeCentring(step_mm=1, max_mm=6, groups=["keyframe", "substep"], repair=True)
+    assert substep_of_keyframe(SUBSTEPS, 3) == "push" and substep_of_keyframe(SUBSTEPS, 1) == "reach"
+    poses, shift, replays = repair_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES, config, failure, "push")
+    assert (shift.substep, shift.arm, shift.keyframes, shift.frame, shift.axis, shift.shift_mm) == (
+        "push", "R", [3], "box/side", "z", 4)
+    assert failure(poses) is None
+    assert np.allclose(np.delete(poses, 3, axis=0), np.delete(base, 3, axis=0)) and np.allclose(poses[3, 0], base[3, 0])
+    # smaller nudges first, over every group of the substep (L's 3, R's 2, R's 3, R's 2-3; L's substep
+    # group is its keyframe 3 again) and axis
+    assert replays == 3 * (4 * 3 * 2) + (2 * 3 * 2 + 2 * 2 + 1)
+    # nothing within reach: no repair, and the motion is left to be reported
+    none, no_shift, tried = repair_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
+                                            KeyposeCentring(step_mm=1, max_mm=2, repair=True), failure, "push")
+    assert none is None and no_shift is None and tried == 2 * 2 * 3 * 2   # the substep groups only: L's 3, R's 2-3
 
 
 def _write(tmp_path: Path, text: str) -> Path:

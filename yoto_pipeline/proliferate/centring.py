@@ -15,6 +15,13 @@ range (a middle half-way between two tried offsets is tried as well, else rounde
 before the next axis and the next group. This is what an operator does in the paper's three-minute
 verification on the real robot, nudging keyposes that barely work; here the replay of the whole
 sequence is the judge, so a shift that breaks a later substep is refused as well.
+
+A motion that fails as read is centred only where the task file asks for a repair
+(config.repair): repair_keyposes then looks for the smallest nudge of one group of the failing
+substep's keyposes (the same groups, axes and offsets) whose replay passes whole, and the
+centring starts from there. It is the operator's other move in the paper's verification: a
+keypose the video put a few millimetres off is nudged until the motion works. A repair that
+finds no passing nudge leaves the motion as read, and its failure is reported.
 """
 from __future__ import annotations
 
@@ -120,4 +127,54 @@ def centre_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str,
     return current, windows, replays
 
 
-__all__ = ["CentringWindow", "centre_keyposes", "keypose_groups"]
+class RepairShift(BaseModel):
+    """The nudge that made a failing motion pass: one keypose group moved along one axis."""
+    model_config = ConfigDict(frozen=True)
+
+    substep: str
+    arm: Literal["L", "R"]
+    keyframes: list[int]
+    frame: str
+    axis: Literal["x", "y", "z"]
+    shift_mm: float
+
+
+def substep_of_keyframe(substeps: list[Substep], keyframe: int) -> str:
+    """The substep whose keyframe range holds a 0-based keyframe index (the last one past the end)."""
+    for sub in substeps:
+        if keyframe < sub.end_keyframe:
+            return sub.name
+    return substeps[-1].name
+
+
+def repair_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str, list[int]],
+                    anchors: list[dict[str, str]], frames: dict[str, np.ndarray], config: KeyposeCentring,
+                    failure: Callable[[np.ndarray], str | None], failing_substep: str,
+                    ) -> tuple[np.ndarray | None, RepairShift | None, int]:
+    """(K, 2, 4, 4) world poses whose replay fails in failing_substep -> (the poses with the smallest
+    passing nudge, the nudge, replays run), or (None, None, replays) when no nudge of one group of
+    that substep along one axis, up to config.max_mm, passes. Smaller offsets are tried first, over
+    every group and axis, so the nudge taken is the least that works."""
+    step = config.step_mm / 1000.0
+    n_steps = int(np.floor(config.max_mm / config.step_mm + 1e-9))
+    groups = []   # a substep group of one keypose is that keypose's group: tried once
+    for kind in config.groups:
+        for g in keypose_groups(substeps, split, anchors, [failing_substep], kind):
+            if all(g[1:] != h[1:] for h in groups):
+                groups.append(g)
+    replays = 0
+    for n in range(1, n_steps + 1):
+        for name, arm, ks in groups:
+            for axis, label in enumerate(AXES):
+                for sign in (1, -1):
+                    candidate = _shifted(poses, ks, arm, anchors, frames, axis, sign * n * step)
+                    replays += 1
+                    if failure(candidate) is None:
+                        return candidate, RepairShift(substep=name, arm=arm, keyframes=list(ks),
+                                                      frame=anchors[ks[0]][arm], axis=label,
+                                                      shift_mm=round(sign * n * config.step_mm, 4)), replays
+    return None, None, replays
+
+
+__all__ = ["CentringWindow", "RepairShift", "centre_keyposes", "keypose_groups", "repair_keyposes",
+           "substep_of_keyframe"]

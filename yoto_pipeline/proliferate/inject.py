@@ -22,7 +22,9 @@ reference of reference.py) and
    where the task file asks for it (injection.centre_keyposes) and the motion passes as read, it
    first moves each group of keyposes (one keypose, or an arm's keyposes of a substep) to the
    middle of the offsets at which the replay still passes (centring.py; the windows go into
-   diagnostics["centring"]);
+   diagnostics["centring"]); a motion that fails as read is first nudged into passing where the
+   task file asks for a repair (centre_keyposes.repair; the nudge goes into
+   diagnostics["centring"]["repair"]);
 6. writes injected_motion.json (InjectedMotion) and replay.mp4 into out_dir.
 
 A failed injection writes its report and raises ProliferationError naming the first problem
@@ -52,7 +54,7 @@ from ..world.render import SceneRenderer
 from ..world.robot import ARMS, mount_transform
 from ..world.scene import Scene, build_scene
 from . import ProliferationError, read_report
-from .centring import centre_keyposes
+from .centring import centre_keyposes, repair_keyposes, substep_of_keyframe
 
 SCHEMA = "yoto.injected_motion/1"
 REPORT_FILE = "injected_motion.json"
@@ -532,23 +534,44 @@ def inject(task: LoadedTask, keyframes: Keyframes, out_dir: str | Path | None = 
     centring: dict | None = None
     centring_cfg = spec.injection.centre_keyposes
     if not issues and centring_cfg is not None:
-        def failure(candidate: np.ndarray) -> str | None:
+        def first_issue(candidate: np.ndarray) -> KeyposeIssue | None:
             res, subs = execute_scored(task, scene, bimanual(candidate, keyframes, anchors, split),
                                        scene.make_data(), executor=BimanualExecutor(scene, virtual_floor=True))
             found = execution_issues(res, subs, spec.substeps)
             if found:
-                return found[0].describe()[:200]
-            return None if all(x.passed for x in subs) else "not every substep was scored"
+                return found[0]
+            if all(x.passed for x in subs):
+                return None
+            return KeyposeIssue(stage="substep", keyframe=len(keyframes.keyframes) - 1, arm="LR",
+                                reason="substep_failed", detail="not every substep was scored")
+
+        def failure(candidate: np.ndarray) -> str | None:
+            found = first_issue(candidate)
+            return None if found is None else found.describe()[:200]
 
         t_centre = time.perf_counter()
-        if failure(poses) is None:   # a motion that fails as read is reported as it is, not searched around
+        as_read = first_issue(poses)
+        replays_before = 1
+        repair: dict | None = None
+        if as_read is not None and centring_cfg.repair:
+            failing = substep_of_keyframe(spec.substeps, as_read.keyframe)
+            repaired, shift, tried = repair_keyposes(poses, spec.substeps, split, anchors, frames, centring_cfg,
+                                                     failure, failing)
+            replays_before += tried
+            repair = {"failure": as_read.describe()[:200], "substep": failing, "replays": tried,
+                      "shift": None if shift is None else shift.model_dump()}
+            if repaired is not None:
+                poses, as_read = repaired, None
+        if as_read is None:
             poses, windows, replays = centre_keyposes(poses, spec.substeps, split, anchors, frames, centring_cfg,
                                                       failure)
-            centring = {"windows": [w.model_dump() for w in windows], "replays": replays + 1,
+            centring = {"windows": [w.model_dump() for w in windows], "replays": replays + replays_before,
                         "wall_s": round(time.perf_counter() - t_centre, 3)}
-        else:
-            centring = {"windows": [], "replays": 1, "wall_s": round(time.perf_counter() - t_centre, 3),
+        else:   # a motion that fails as read (and found no repair) is reported as it is
+            centring = {"windows": [], "replays": replays_before, "wall_s": round(time.perf_counter() - t_centre, 3),
                         "skipped": "the motion as read fails its replay"}
+        if repair is not None:
+            centring["repair"] = repair
     if not issues:
         data = scene.make_data()
         recorder = VideoRecorder(scene) if video and out_dir is not None else None

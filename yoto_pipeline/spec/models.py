@@ -334,6 +334,10 @@ class KeyposeCentring(Strict):
         ["substep"], min_length=1,
         description="passes, in order: move an arm's keyposes of a substep together, or each keypose on its "
                     "own (finer: keyposes read off the video err independently; ~4x the replays)")
+    repair: bool = Field(
+        False, description="where the motion as read fails its replay, first nudge one keypose group of the "
+                           "failing substep by the least offset (same groups and offsets) that makes the "
+                           "replay pass, then centre; without it such a motion is reported as it fails")
 
     @model_validator(mode="after")
     def _step_within_max(self) -> "KeyposeCentring":
