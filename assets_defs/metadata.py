@@ -31,6 +31,19 @@ def centring_rows(centring: dict) -> list[dict[str, Any]]:
              "shift mm": w["shift_mm"]} for w in centring.get("windows", [])]
 
 
+def repair_rows(centring: dict) -> list[dict[str, Any]]:
+    """The injection's repair of a motion that failed as read (diagnostics["centring"]["repair"]) as a
+    table row: what failed, and the nudge that made the replay pass (none where no nudge did)."""
+    repair = centring.get("repair")
+    if not repair:
+        return []
+    shift = repair.get("shift")
+    return [{"failed as read": repair["failure"], "substep": repair["substep"], "replays": repair["replays"],
+             "nudge": "none passed" if shift is None else
+             f"{shift['arm']} keyframes {', '.join(str(k + 1) for k in shift['keyframes'])} "
+             f"{shift['shift_mm']:+g} mm along {shift['frame']} {shift['axis']}"}]
+
+
 def md_table(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return "_(none)_"

@@ -17,7 +17,7 @@ from yoto_pipeline.spec import LoadedTask
 from yoto_pipeline.stages import video
 
 from .common import AUTOMATION, current_spec, output_version, stage_failure
-from .metadata import centring_rows, code_references, line_of, md_table
+from .metadata import centring_rows, code_references, line_of, md_table, repair_rows
 from .resources import RunsResource
 
 INJECTED, ROLLOUTS, DATASET = "injected_motion", "rollouts", "augmented_dataset"
@@ -61,6 +61,8 @@ def injected_motion_asset(task: LoadedTask) -> dg.AssetsDefinition:
             "folder": dg.MetadataValue.path(str(folder)),
             **({"centring": dg.MetadataValue.md(md_table(centring_rows(inj.diagnostics["centring"])))}
                if "centring" in inj.diagnostics else {}),
+            **({"centring_repair": dg.MetadataValue.md(md_table(repair_rows(inj.diagnostics["centring"])))}
+               if inj.diagnostics.get("centring", {}).get("repair") else {}),
             **({"replay_video": dg.MetadataValue.path(str(folder / inj.video))} if inj.video else {})})
 
     return _injected

@@ -124,10 +124,22 @@ def test_a_failing_substep_is_repaired_by_the_least_nudge_of_one_group():
     # smaller nudges first, over every group of the substep (L's 3, R's 2, R's 3, R's 2-3; L's substep
     # group is its keyframe 3 again) and axis
     assert replays == 3 * (4 * 3 * 2) + (2 * 3 * 2 + 2 * 2 + 1)
-    # nothing within reach: no repair, and the motion is left to be reported
+    # nothing within reach: no repair, and the motion is left to be reported; after "push" the
+    # previous substep ("reach": L's 0) is tried
     none, no_shift, tried = repair_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
                                             KeyposeCentring(step_mm=1, max_mm=2, repair=True), failure, "push")
-    assert none is None and no_shift is None and tried == 2 * 2 * 3 * 2   # the substep groups only: L's 3, R's 2-3
+    assert none is None and no_shift is None and tried == 2 * 2 * 3 * 2 + 2 * 1 * 3 * 2
+    # a substep outside config.substeps is not searched
+    _, _, tried = repair_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES,
+                                  KeyposeCentring(step_mm=1, max_mm=2, repair=True, substeps=["reach"]), failure, "push")
+    assert tried == 2 * 1 * 3 * 2
+
+    def reach_failure(poses):   # a failure in "push" that only L's keyframe 0 in "reach" can mend
+        return None if np.isclose((poses[0, 0, 1, 3] - base[0, 0, 1, 3]) * 1000, -2) else "push: lid slips"
+
+    mended, shift, _ = repair_keyposes(base, SUBSTEPS, SPLIT, ANCHORS, FRAMES, config, reach_failure, "push")
+    assert (shift.substep, shift.arm, shift.keyframes, shift.axis, shift.shift_mm) == ("reach", "L", [0], "y", -2)
+    assert reach_failure(mended) is None
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -194,3 +206,39 @@ def test_injection_centres_the_keyposes_and_reports_the_windows(tmp_path):
     assert rows[0]["keyframes"] == ", ".join(str(k + 1) for k in windows[0]["keyframes"])
     assert (rows[0]["passes from mm"], rows[0]["to mm"], rows[0]["shift mm"]) == (
         windows[0]["low_mm"], windows[0]["high_mm"], windows[0]["shift_mm"])
+
+
+def test_injection_repairs_a_grasp_read_too_far_off_and_reports_the_nudge(tmp_path):
+    # uncover_lid's L grasp (keyframe 2, tied to lidded_box/skirt_py) lifts the lid with the grasp up
+    # to +10 mm along the skirt's x (probed with the centring's search); read 12 mm off, lift_lid fails
+    lid = load_task(SPECS / "uncover_lid.yaml")
+    keyframes = reference_keyframes(lid)
+    plain = inject(lid, keyframes, None, video=False)
+    assert plain.keyposes[2]["L"].anchor == "lidded_box/skirt_py"
+    axis = np.asarray(plain.anchors["lidded_box/skirt_py"])[:3, 0]
+    kf = keyframes.keyframes[2]
+    off = kf.poses["L"].model_copy(update={"position": list(np.asarray(kf.poses["L"].position) + 0.012 * axis),
+                                           "position_camera": None, "rotation_camera": None})
+    moved = keyframes.model_copy(update={"keyframes": [
+        *keyframes.keyframes[:2], kf.model_copy(update={"poses": {**kf.poses, "L": off}}), *keyframes.keyframes[3:]]})
+    first = lid.spec.substeps[0].name
+    no_repair = KeyposeCentring(step_mm=4, max_mm=4, substeps=[first])
+    task = dataclasses.replace(lid, spec=lid.spec.model_copy(update={"injection": Injection(centre_keyposes=no_repair)}))
+    failed = inject(task, moved, None, video=False, raise_on_failure=False)
+    assert not failed.passed and failed.issues[0].keyframe == lid.spec.substeps[1].end_keyframe - 1
+    assert failed.diagnostics["centring"]["skipped"] and "repair" not in failed.diagnostics["centring"]
+
+    repair = no_repair.model_copy(update={"repair": True})
+    task = dataclasses.replace(lid, spec=lid.spec.model_copy(update={"injection": Injection(centre_keyposes=repair)}))
+    mended = inject(task, moved, tmp_path, video=False)
+    assert mended.passed, mended.summary()
+    report = mended.diagnostics["centring"]["repair"]
+    assert report["substep"] == lid.spec.substeps[1].name and "lift_lid" in report["failure"]
+    # lift_lid's own keyposes are outside the task file's substeps: L's grasp group of close_to_lid
+    # moves back along the skirt's x, the least nudge that passes
+    assert report["shift"] == {"substep": first, "arm": "L", "keyframes": [0, 1, 2], "frame": "lidded_box/skirt_py",
+                               "axis": "x", "shift_mm": -4.0}
+    assert report["replays"] == 2
+    assert mended.diagnostics["centring"]["windows"]
+    from assets_defs.metadata import repair_rows
+    assert repair_rows(mended.diagnostics["centring"])[0]["nudge"] == "L keyframes 1, 2, 3 -4 mm along lidded_box/skirt_py x"

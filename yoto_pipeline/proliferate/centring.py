@@ -18,8 +18,8 @@ sequence is the judge, so a shift that breaks a later substep is refused as well
 
 A motion that fails as read is centred only where the task file asks for a repair
 (config.repair): repair_keyposes then looks for the smallest nudge of one group of the failing
-substep's keyposes (the same groups, axes and offsets) whose replay passes whole, and the
-centring starts from there. It is the operator's other move in the paper's verification: a
+substep's keyposes, else of the previous substep's (the same groups, axes and offsets), whose
+replay passes whole, and the centring starts from there. It is the operator's other move in the paper's verification: a
 keypose the video put a few millimetres off is nudged until the motion works. A repair that
 finds no passing nudge leaves the motion as read, and its failure is reported.
 """
@@ -151,28 +151,34 @@ def repair_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str,
                     anchors: list[dict[str, str]], frames: dict[str, np.ndarray], config: KeyposeCentring,
                     failure: Callable[[np.ndarray], str | None], failing_substep: str,
                     ) -> tuple[np.ndarray | None, RepairShift | None, int]:
-    """(K, 2, 4, 4) world poses whose replay fails in failing_substep -> (the poses with the smallest
-    passing nudge, the nudge, replays run), or (None, None, replays) when no nudge of one group of
-    that substep along one axis, up to config.max_mm, passes. Smaller offsets are tried first, over
-    every group and axis, so the nudge taken is the least that works."""
+    """(K, 2, 4, 4) world poses whose replay fails in failing_substep -> (the poses with the least
+    passing nudge, the nudge, replays run), or (None, None, replays) when no nudge of one group along
+    one axis, up to config.max_mm, passes. The failing substep's groups are tried first, then the
+    previous substep's (a grasp set there is what the next substep lifts or turns with), each of
+    those within config.substeps where it names some; within a substep smaller offsets come first,
+    over every group and axis, so the nudge taken is the least that works there."""
     step = config.step_mm / 1000.0
     n_steps = int(np.floor(config.max_mm / config.step_mm + 1e-9))
-    groups = []   # a substep group of one keypose is that keypose's group: tried once
-    for kind in config.groups:
-        for g in keypose_groups(substeps, split, anchors, [failing_substep], kind):
-            if all(g[1:] != h[1:] for h in groups):
-                groups.append(g)
+    names = [s.name for s in substeps]
+    at = names.index(failing_substep)
+    scope = [n for n in names[max(0, at - 1): at + 1][::-1] if config.substeps is None or n in config.substeps]
     replays = 0
-    for n in range(1, n_steps + 1):
-        for name, arm, ks in groups:
-            for axis, label in enumerate(AXES):
-                for sign in (1, -1):
-                    candidate = _shifted(poses, ks, arm, anchors, frames, axis, sign * n * step)
-                    replays += 1
-                    if failure(candidate) is None:
-                        return candidate, RepairShift(substep=name, arm=arm, keyframes=list(ks),
-                                                      frame=anchors[ks[0]][arm], axis=label,
-                                                      shift_mm=round(sign * n * config.step_mm, 4)), replays
+    for substep in scope:
+        groups = []   # a substep group of one keypose is that keypose's group: tried once
+        for kind in config.groups:
+            for g in keypose_groups(substeps, split, anchors, [substep], kind):
+                if all(g[1:] != h[1:] for h in groups):
+                    groups.append(g)
+        for n in range(1, n_steps + 1):
+            for name, arm, ks in groups:
+                for axis, label in enumerate(AXES):
+                    for sign in (1, -1):
+                        candidate = _shifted(poses, ks, arm, anchors, frames, axis, sign * n * step)
+                        replays += 1
+                        if failure(candidate) is None:
+                            return candidate, RepairShift(substep=name, arm=arm, keyframes=list(ks),
+                                                          frame=anchors[ks[0]][arm], axis=label,
+                                                          shift_mm=round(sign * n * config.step_mm, 4)), replays
     return None, None, replays
 
 
