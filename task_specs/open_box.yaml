@@ -33,13 +33,13 @@ objects:
     kind: flap_box
     instances:
       - {category: small_delivery_box, size_cm: [30, 22, 15], mass_kg: 0.35, color: [0.72, 0.55, 0.36],
-         params: {long_flap_cm: 9, short_flap_cm: 8}}
+         params: {long_flap_cm: 9, short_flap_cm: 8}, surface: printed}
       - {category: medium_delivery_box, size_cm: [32, 24, 16], mass_kg: 0.45, color: [0.62, 0.46, 0.29],
-         params: {long_flap_cm: 10, short_flap_cm: 9}}
+         params: {long_flap_cm: 10, short_flap_cm: 9}, surface: printed}
       - {category: shoe_delivery_box, size_cm: [28, 20, 12], mass_kg: 0.3, color: [0.82, 0.68, 0.48],
-         params: {long_flap_cm: 8, short_flap_cm: 7}}
+         params: {long_flap_cm: 8, short_flap_cm: 7}, surface: printed}
       - {category: white_mailer_box, size_cm: [34, 22, 14], mass_kg: 0.4, color: [0.92, 0.92, 0.9],
-         params: {long_flap_cm: 9, short_flap_cm: 9}}
+         params: {long_flap_cm: 9, short_flap_cm: 9}, surface: printed}
 
 # 9 positions (paper): 9 positions x 4 instances = 36 rollouts.
 placement:
@@ -202,8 +202,16 @@ teaching:
 # failing and any error of the policy's failed. Centring moves each keypose, then each substep's, to
 # the middle of the offsets at which the replay passes: L's long flaps -2..+6, R's -8..+8, the short
 # flaps -8..+6 (~720 replays, 14 min; BENCHMARKS.md, twelfth session).
+# The cartons are printed (surface: printed): stereo matches only part of a plain carton's evenly lit
+# walls, which moved the centroid of the observed box, BiDP's anchor here, by 3-5 mm between placements
+# and by 7-12 mm in the trials that failed (BENCHMARKS.md, fifteenth session); printed, BiDP opened all
+# four flaps in 15/20 of the evaluation's trials and 65/80 validation trials, against 13/20 and 50/80
+# plain (sixteenth session). The printed teaching demonstration reads its short flaps' keyposes a little
+# differently and their replay leaves flap_short_b shut, so the injection first nudges the failing
+# substep's keyposes into passing (repair: L's keyframe 12 by -4 mm along the flap's inward axis, 76
+# replays), then centres.
 injection:
-  centre_keyposes: {step_mm: 2, max_mm: 6, groups: [keyframe, substep]}
+  centre_keyposes: {step_mm: 2, max_mm: 6, groups: [keyframe, substep], repair: true}
 
 evaluation:
   trials_per_combination: 5   # 5 per box: 5 x 4 = 20 trials (paper)
