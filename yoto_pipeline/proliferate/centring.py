@@ -19,9 +19,9 @@ sequence is the judge, so a shift that breaks a later substep is refused as well
 A motion that fails as read is centred only where the task file asks for a repair
 (config.repair): repair_keyposes then looks for the smallest nudge of one group of the failing
 substep's keyposes, else of the previous substep's (the same groups, axes and offsets), whose
-replay passes whole, and the centring starts from there. It is the operator's other move in the paper's verification: a
-keypose the video put a few millimetres off is nudged until the motion works. A repair that
-finds no passing nudge leaves the motion as read, and its failure is reported.
+replay passes whole, and the centring starts from there. It is the operator's other move in the
+paper's verification: a keypose the video put a few millimetres off is nudged until the motion
+works. A repair that finds no passing nudge leaves the motion as read, and its failure is reported.
 """
 from __future__ import annotations
 
@@ -161,7 +161,8 @@ def repair_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str,
     n_steps = int(np.floor(config.max_mm / config.step_mm + 1e-9))
     names = [s.name for s in substeps]
     at = names.index(failing_substep)
-    scope = [n for n in names[max(0, at - 1): at + 1][::-1] if config.substeps is None or n in config.substeps]
+    scope = [name for name in names[max(0, at - 1): at + 1][::-1]
+             if config.substeps is None or name in config.substeps]
     replays = 0
     for substep in scope:
         groups = []   # a substep group of one keypose is that keypose's group: tried once

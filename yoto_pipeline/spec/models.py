@@ -336,8 +336,9 @@ class KeyposeCentring(Strict):
                     "own (finer: keyposes read off the video err independently; ~4x the replays)")
     repair: bool = Field(
         False, description="where the motion as read fails its replay, first nudge one keypose group of the "
-                           "failing substep by the least offset (same groups and offsets) that makes the "
-                           "replay pass, then centre; without it such a motion is reported as it fails")
+                           "failing substep, else of the one before it, by the least offset (same groups and "
+                           "offsets) that makes the replay pass, then centre; without it such a motion is "
+                           "reported as it fails")
 
     @model_validator(mode="after")
     def _step_within_max(self) -> "KeyposeCentring":
