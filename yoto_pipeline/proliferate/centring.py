@@ -37,8 +37,8 @@ AXES = ("x", "y", "z")
 WORLD = "world"
 
 
-class CentringWindow(BaseModel):
-    """One axis of one keypose group: the offsets (mm) at which the replay passed and the shift taken."""
+class GroupAxis(BaseModel):
+    """One axis of one keypose group: an arm's keyposes of a substep and the anchor frame they move in."""
     model_config = ConfigDict(frozen=True)
 
     substep: str
@@ -46,6 +46,10 @@ class CentringWindow(BaseModel):
     keyframes: list[int]
     frame: str
     axis: Literal["x", "y", "z"]
+
+
+class CentringWindow(GroupAxis):
+    """The offsets (mm) at which the replay passed along one group axis, and the shift taken."""
     low_mm: float        # the most negative offset that passed (0 when the first step already failed)
     high_mm: float       # the most positive one
     limited: bool        # False where the replay passed up to max_mm both ways: the window may be wider
@@ -85,14 +89,18 @@ def _shifted(poses: np.ndarray, ks: list[int], arm: str, anchors: list[dict[str,
     return out
 
 
+def _offset_steps(config: KeyposeCentring) -> tuple[float, int]:
+    """The offset step in metres and how many of them fit within max_mm."""
+    return config.step_mm / 1000.0, int(np.floor(config.max_mm / config.step_mm + 1e-9))
+
+
 def centre_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str, list[int]],
                     anchors: list[dict[str, str]], frames: dict[str, np.ndarray], config: KeyposeCentring,
                     failure: Callable[[np.ndarray], str | None]) -> tuple[np.ndarray, list[CentringWindow], int]:
     """(K, 2, 4, 4) world poses whose replay passes -> (centred poses, one window per group and axis,
     replays run). failure(poses) replays a whole sequence: None where every substep passed, else
     what failed first."""
-    step = config.step_mm / 1000.0
-    n_steps = int(np.floor(config.max_mm / config.step_mm + 1e-9))
+    step, n_steps = _offset_steps(config)
     current = np.array(poses, dtype=float, copy=True)
     windows: list[CentringWindow] = []
     replays = 0
@@ -127,15 +135,8 @@ def centre_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str,
     return current, windows, replays
 
 
-class RepairShift(BaseModel):
+class RepairShift(GroupAxis):
     """The nudge that made a failing motion pass: one keypose group moved along one axis."""
-    model_config = ConfigDict(frozen=True)
-
-    substep: str
-    arm: Literal["L", "R"]
-    keyframes: list[int]
-    frame: str
-    axis: Literal["x", "y", "z"]
     shift_mm: float
 
 
@@ -157,8 +158,7 @@ def repair_keyposes(poses: np.ndarray, substeps: list[Substep], split: dict[str,
     previous substep's (a grasp set there is what the next substep lifts or turns with), each of
     those within config.substeps where it names some; within a substep smaller offsets come first,
     over every group and axis, so the nudge taken is the least that works there."""
-    step = config.step_mm / 1000.0
-    n_steps = int(np.floor(config.max_mm / config.step_mm + 1e-9))
+    step, n_steps = _offset_steps(config)
     names = [s.name for s in substeps]
     at = names.index(failing_substep)
     scope = [name for name in names[max(0, at - 1): at + 1][::-1]
